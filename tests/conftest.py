@@ -1,0 +1,32 @@
+"""Shared test fixtures.
+
+``needs(ok, reason)``: a test that needs a system package, device emulator or process calls it;
+on a user's machine it skips with the reason, in CI (ACC_BENCH_REQUIRE_ALL=1, set by .ci/run) it
+fails, so a missing dependency can never pass silently.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import matplotlib
+import pytest
+
+matplotlib.use("Agg")
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER_PROTOCOL = ROOT / "protocols" / "paper_bench.toml"
+
+
+def needs(ok: bool, reason: str) -> None:
+    if ok:
+        return
+    if os.environ.get("ACC_BENCH_REQUIRE_ALL") == "1":
+        pytest.fail(f"required in CI but missing: {reason}")
+    pytest.skip(reason)
+
+
+@pytest.fixture
+def paper_protocol() -> Path:
+    return PAPER_PROTOCOL
