@@ -1,0 +1,566 @@
+"""The identification stage: acquisitions, FRFs, fits and noise, between run-file reads and writes.
+
+``run_identify`` is what ``acc-bench identify`` does:
+
+1. primary channel: a periodic sweep on the shaker, both accelerometers recorded;
+2. secondary channel: a periodic random-phase multisine on the voice coil;
+3. a quiet record (outputs held at zero) for the sensor noise;
+4. FRFs (:func:`acc_bench.frf.periodic_frf` by default), a joint fit of k, c, k_u and the noise
+   statistics with R for the Kalman filter.
+
+Estimator choice.  Both accelerometers are noisy, and the primary channel's input *is* the base
+accelerometer: H1 would be biased low by the base sensor's noise and H2 high by the payload
+sensor's.  The excitations are periodic, so the pipeline averages the period spectra of input and
+output first and divides after (``periodic``): the noise averages out of both before the ratio,
+there is no window and no leakage (the record holds whole periods of a periodic steady state),
+and the period-to-period scatter gives each line an honest standard error for the weighted fit.
+The secondary channel's input is the commanded coil voltage, known exactly; the same estimator
+applies.  Welch H1/H2/Hv remain available (``identify.frf.estimator``) for non-periodic drives.
+
+Each acquisition is written to the run file as soon as it ends (complete or aborted), each in its
+own all-or-nothing transaction, so an abort or crash keeps everything recorded before it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import threading
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from . import frf as frf_mod
+from . import runfile as rf
+from . import signals
+from .errors import AbortedError, DataError
+from .protocol import Excitation as ExcitationCfg
+from .protocol import LoadedProtocol, Protocol
+
+INPUT_UNITS = "m/s^2"
+
+
+# ----------------------------------------------------------------------------- bench
+def sim_config(p: Protocol):
+    """The protocol's ``[sim]`` table as a :class:`~acc_bench.daq.sim.SimConfig`."""
+    from .daq.sim import SensorConfig, SimConfig
+    from .plant import Plant
+
+    s = p.sim
+    if s is None:
+        raise DataError(f"protocol {p.name!r} has no [sim] table")
+    t = s.truth
+    hm = s.higher_mode
+    return SimConfig(
+        truth=Plant(t.m_kg, t.k_n_per_m, t.c_ns_per_m, t.ku_n_per_v),
+        fs_hz=p.bench.fs_hz,
+        seed=s.seed,
+        shaker_gain_mps2_per_v=s.shaker.gain_mps2_per_v,
+        shaker_suspension_hz=s.shaker.suspension_hz,
+        shaker_suspension_zeta=s.shaker.suspension_zeta,
+        shaker_electrical_hz=s.shaker.electrical_hz,
+        higher_mode_hz=None if hm is None else hm.hz,
+        higher_mode_zeta=0.02 if hm is None else hm.zeta,
+        higher_mode_mass_ratio=0.05 if hm is None else hm.mass_ratio,
+        sensors={name: SensorConfig(**s.sensors.resolved(name)) for name in ("base_acc", "payload_acc")},
+        io_delay_samples=s.io_delay_samples,
+        dac_range_v=s.dac_range_v,
+    )
+
+
+def safety_limits(p: Protocol):
+    from .daq.safety import SafetyLimits
+
+    s = p.safety
+    return SafetyLimits(volt_max_v=s.volt_max_v, rms_max_v=s.rms_max_v, slew_max_v_per_s=s.slew_max_v_per_s,
+                        ramp_s=s.ramp_s, abort_ramp_s=s.abort_ramp_s)
+
+
+def open_bench(p: Protocol, daq: str | None = None):
+    """Open the protocol's backend (or ``daq``) behind the safety layer: (backend, capabilities)."""
+    from .daq.base import open_backend
+    from .daq.safety import SafeBackend
+
+    url = daq or p.bench.daq
+    if url == "sim":
+        backend = open_backend("sim", config=sim_config(p))
+    else:
+        backend = open_backend(url, fs_hz=p.bench.fs_hz)
+    safe = SafeBackend(backend, safety_limits(p), fs_hz=p.bench.fs_hz)
+    caps = safe.open()
+    return safe, caps
+
+
+# ----------------------------------------------------------------------------- excitations
+def build_excitation(cfg: ExcitationCfg, fs_hz: float, rng: np.random.Generator) -> signals.Excitation:
+    """The drive a protocol's excitation table describes."""
+    common = dict(fs_hz=fs_hz)
+    if cfg.kind in ("log_sweep", "linear_sweep"):
+        fn = signals.log_sweep if cfg.kind == "log_sweep" else signals.linear_sweep
+        kw: dict[str, Any] = dict(amplitude_v=cfg.amplitude_v, fade_s=cfg.fade_s, n_periods=cfg.n_periods)
+        if cfg.rate_oct_per_min is not None and cfg.kind == "log_sweep":
+            kw["rate_oct_per_min"] = cfg.rate_oct_per_min
+        else:
+            kw["duration_s"] = cfg.period_s if cfg.period_s is not None else 4.0
+        return fn(cfg.f_start_hz, cfg.f_stop_hz, **common, **kw)
+    if cfg.kind in ("schroeder_multisine", "random_multisine"):
+        period = int(round((cfg.period_s or 1.0) * fs_hz))
+        if cfg.kind == "schroeder_multisine":
+            return signals.schroeder_multisine(cfg.f_start_hz, cfg.f_stop_hz, **common, period_samples=period,
+                                               amplitude_v_rms=cfg.amplitude_v, n_periods=cfg.n_periods)
+        return signals.random_phase_multisine(cfg.f_start_hz, cfg.f_stop_hz, **common, period_samples=period,
+                                              amplitude_v_rms=cfg.amplitude_v, n_periods=cfg.n_periods, rng=rng)
+    if cfg.kind == "random":
+        return signals.band_limited_random(cfg.f_start_hz, cfg.f_stop_hz, **common,
+                                           duration_s=cfg.duration_s or 30.0, rms_v=cfg.amplitude_v, rng=rng)
+    if cfg.kind == "stepped_sine":
+        freqs = np.geomspace(cfg.f_start_hz, cfg.f_stop_hz, cfg.n_steps)
+        return signals.stepped_sine(freqs, **common, amplitude_v=cfg.amplitude_v, settle_s=cfg.settle_s,
+                                    dwell_s=cfg.dwell_s, fade_s=cfg.fade_s)
+    raise DataError(f"unknown excitation kind {cfg.kind!r}")
+
+
+def _with_tail(exc: signals.Excitation) -> np.ndarray:
+    """The drive plus one more period, played and discarded: the safety layer's ramp-out falls on
+    it, so every analysed period is a true period of the steady state."""
+    if exc.period_samples is None:
+        return np.asarray(exc.signal)
+    return np.concatenate([exc.signal, exc.signal[: exc.period_samples]])
+
+
+# ----------------------------------------------------------------------------- acquisitions
+def write_recording(f, label: str, rec, *, attrs: dict[str, Any]) -> str:
+    """Write a Recording as ``/acq/NNN_label``; returns the group name."""
+    name = rf.next_acq_name(f, label)
+    arrays: dict[str, Any] = {}
+    units: dict[str, str] = {}
+    for ch, x in rec.channels.items():
+        arrays[ch] = np.asarray(x, dtype=float)
+        units[ch] = rec.units.get(ch, INPUT_UNITS)
+    for out, v in rec.drive.items():
+        arrays[f"drive_{out}"] = np.asarray(v, dtype=float)
+        units[f"drive_{out}"] = "V"
+    for ch, mask in rec.overload.items():
+        arrays[f"overload_{ch}"] = np.asarray(mask, dtype=bool)
+    arrays["events"] = json.dumps(rec.events)
+    rf.write_record(f, name, arrays, units=units, attrs={
+        "fs_hz": rec.fs_hz, "status": rec.status, "n_samples": rec.n_samples, "start_index": rec.start_index,
+        "meta": json.dumps(_plain(rec.meta)), **attrs})
+    return name
+
+
+def _plain(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, np.generic):
+        return _plain(obj.item())
+    if isinstance(obj, complex):
+        return [obj.real, obj.imag]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
+@dataclasses.dataclass(frozen=True)
+class StoredAcq:
+    """An acquisition read back from a run file."""
+
+    group: str
+    fs_hz: float
+    channels: dict[str, np.ndarray]
+    drive: dict[str, np.ndarray]
+    overload: dict[str, np.ndarray]
+    attrs: dict[str, Any]
+    events: list[dict]
+
+
+def read_acq(path: Path, group: str) -> StoredAcq:
+    arrays, attrs, _ = rf.read_record(path, group)
+    channels = {k: v for k, v in arrays.items() if k in ("base_acc", "payload_acc")}
+    drive = {k[len("drive_"):]: v for k, v in arrays.items() if k.startswith("drive_")}
+    overload = {k[len("overload_"):]: v for k, v in arrays.items() if k.startswith("overload_")}
+    events = json.loads(arrays.get("events", "[]"))
+    return StoredAcq(group, float(attrs["fs_hz"]), channels, drive, overload, attrs, events)
+
+
+def acquire(backend, path: Path, label: str, drive: dict[str, np.ndarray], *, attrs: dict[str, Any],
+            progress: Callable[[int, int], None] | None = None, command: str = "") -> Any:
+    """Play and record, then write the acquisition; an aborted one is written marked ``aborted``
+    and then raises :class:`AbortedError`."""
+    abort = threading.Event()
+    rec = backend.playrec(drive, progress=progress, abort_event=abort)
+    with rf.transaction(path, command=f"{command} [{label}: {rec.status}]") as f:
+        write_recording(f, label, rec, attrs=attrs)
+    if rec.status != "complete":
+        reason = next((e["detail"] for e in rec.events if e["kind"] in ("abort", "watchdog", "gap")), "aborted")
+        raise AbortedError(f"{label} acquisition aborted after {rec.n_samples} samples ({reason}); "
+                           f"partial data kept in {path}")
+    return rec
+
+
+# ----------------------------------------------------------------------------- analysis
+def _finite(name: str, x: np.ndarray, group: str) -> None:
+    bad = ~np.isfinite(x)
+    if bad.any():
+        first = int(np.argmax(bad))
+        raise DataError(f"{group}/{name} has {int(bad.sum())} non-finite samples (first at sample {first}); "
+                        "cannot estimate an FRF from it")
+
+
+def _flagged_lines(freq_hz: np.ndarray, acq: StoredAcq, inst_freq: np.ndarray | None,
+                   period: int | None, skip: int) -> tuple[np.ndarray, int]:
+    """Lines contaminated by clipped (overloaded) samples in the analysed part of the record.
+
+    For a sweep the clip happened while the sweep was near some frequencies: lines within
+    max(2 Hz, 10 %) of those are flagged.  For a multisine or random drive every line is.
+    """
+    mask = np.zeros(freq_hz.shape, dtype=bool)
+    n_clipped = 0
+    for ch, ov in acq.overload.items():
+        ov = np.asarray(ov, dtype=bool)[skip:]
+        if not ov.any():
+            continue
+        n_clipped += int(ov.sum())
+        if inst_freq is None or period is None:
+            mask[:] = True
+            continue
+        idx = np.nonzero(ov)[0] % period
+        for f0 in np.unique(np.round(inst_freq[idx], 1)):
+            mask |= np.abs(freq_hz - f0) <= max(2.0, 0.1 * f0)
+    return mask, n_clipped
+
+
+def estimate_frf(path: Path, p: Protocol, channel: str, *, estimator: str | None = None):
+    """FRF of ``channel`` ("primary" or "secondary") from its stored acquisition.
+
+    Returns (FRF, flagged-lines mask, info dict).
+    """
+    group = rf.find_acq(path, channel)
+    acq = read_acq(path, group)
+    meta = json.loads(acq.attrs.get("excitation", "{}"))
+    period = meta.get("period_samples")
+    n_periods = meta.get("n_periods", 1)
+    n_trans = meta.get("n_transient_periods", 0)
+    y = acq.channels["payload_acc"]
+    x = acq.channels["base_acc"] if channel == "primary" else acq.drive["coil"]
+    for name, arr in (("payload_acc", y), ("base_acc" if channel == "primary" else "drive_coil", x)):
+        _finite(name, arr, group)
+    est = estimator or p.identify.frf.estimator
+    band = tuple(p.identify.fit.band_hz)
+    if est == "periodic":
+        if period is None:
+            raise DataError(f"{group}: the periodic estimator needs a periodic excitation, got {meta.get('kind')!r}")
+        n_used = period * n_periods  # the tail period (ramp-out) is dropped
+        result = frf_mod.periodic_frf(x[:n_used], y[:n_used], acq.fs_hz, period_samples=period,
+                                      n_transient_periods=n_trans, band_hz=band)
+        skip = period * n_trans
+    else:
+        o = p.identify.frf
+        skip = 0
+        result = frf_mod.welch_frf(x, y, acq.fs_hz, estimator=est, window=o.window, nperseg=o.nperseg,
+                                   noverlap=int(o.nperseg * o.overlap))
+    inst = meta.get("inst_freq_period")
+    flagged, n_clipped = _flagged_lines(result.freq_hz, acq, None if inst is None else np.asarray(inst),
+                                        period, skip)
+    info = {"acq": group, "estimator": est, "n_clipped_samples": n_clipped, "n_flagged_lines": int(flagged.sum())}
+    return result, flagged, info
+
+
+def write_frf(f, label: str, result, flagged: np.ndarray, info: dict[str, Any], *, replace: bool) -> None:
+    rf.write_record(f, f"frf/{label}", {
+        "freq_hz": result.freq_hz, "H": result.H, "coherence": result.coherence, "sigma": result.sigma,
+        "rel_error": result.rel_error, "excited": result.excited, "flagged": flagged,
+        "n_avg": int(result.n_avg), "estimator": result.estimator,
+    }, units={"freq_hz": "Hz", "H": "(m/s^2)/(m/s^2)" if label == "primary" else "(m/s^2)/V",
+              "sigma": "(m/s^2)/(m/s^2)" if label == "primary" else "(m/s^2)/V"},
+        attrs={"source": info["acq"], "meta": json.dumps(_plain(result.meta)), **{k: v for k, v in info.items() if k != "acq"}},
+        dims={"H": "freq_hz", "coherence": "freq_hz", "sigma": "freq_hz"}, replace=replace)
+
+
+def read_frf(path: Path, label: str) -> dict[str, Any]:
+    arrays, attrs, _ = rf.read_record(path, f"frf/{label}")
+    arrays["attrs"] = attrs
+    return arrays
+
+
+def fit_plant(path: Path, p: Protocol, *, delay_samples: float | None = None):
+    """Joint (or separate) fit of k, c, k_u from the stored FRFs."""
+    from . import fit as fit_mod
+
+    prim = read_frf(path, "primary")
+    sec = read_frf(path, "secondary") if rf.has_group(path, "frf/secondary") else None
+    o = p.identify.fit
+    if delay_samples is None:
+        delay_samples = float(rf.read_attrs(path).get("io_latency_samples", 0))
+    common = dict(m_kg=p.bench.m_kg)
+    band = tuple(o.band_hz)
+    if sec is not None and o.joint:
+        result = fit_mod.fit_joint(primary=_frf_like(prim), secondary=_frf_like(sec), fs_hz=p.bench.fs_hz,
+                                   delay_samples=delay_samples, model=o.secondary_model, band_hz=band,
+                                   coherence_min=o.coherence_min, **common)
+        return {"plant": result}
+    pf = fit_mod.fit_primary(prim["freq_hz"], prim["H"], prim["sigma"], coherence=prim["coherence"],
+                             flagged=prim["flagged"], band_hz=band, coherence_min=o.coherence_min, **common)
+    out = {"plant": pf}
+    if sec is not None:
+        sf = fit_mod.fit_secondary(sec["freq_hz"], sec["H"], sec["sigma"], coherence=sec["coherence"],
+                                   flagged=sec["flagged"], k_n_per_m=pf.value("k_n_per_m"),
+                                   c_ns_per_m=pf.value("c_ns_per_m"), fs_hz=p.bench.fs_hz,
+                                   delay_samples=delay_samples, model=o.secondary_model, band_hz=band,
+                                   coherence_min=o.coherence_min, **common)
+        out["plant"] = sf
+    return out
+
+
+def _frf_like(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: d[k] for k in ("freq_hz", "H", "sigma", "coherence", "excited", "flagged")}
+
+
+_FIT_JSON = ("derived", "excluded", "diagnostics", "band_hz", "fitted", "names", "units")
+
+
+def write_fit(f, label: str, result, *, replace: bool, source: str) -> None:
+    """Write a FitResult as ``/fit/<label>``: arrays as datasets, the rest as attributes."""
+    arrays = {"values": result.values, "stderr": result.stderr, "covariance": result.covariance,
+              "ci95": result.ci95,
+              "correlation": result.correlation if result.correlation is not None else None}
+    units = {"values": ", ".join(result.units), "stderr": ", ".join(result.units)}
+    attrs: dict[str, Any] = {
+        "source": source, "channel": result.channel, "model": result.model, "m_kg": result.m_kg,
+        "n_lines_used": result.n_lines_used, "chi2_red": result.chi2_red, "dof": result.dof,
+        "scale_by_chi2": result.scale_by_chi2,
+        "fs_hz": result.fs_hz if result.fs_hz is not None else float("nan"),
+        "delay_samples": result.delay_samples if result.delay_samples is not None else float("nan"),
+        "summary": json.dumps(_plain(result.summary())),
+        "values_json": json.dumps(_plain(result.as_dict())),
+    }
+    for key in _FIT_JSON:
+        attrs[f"{key}_json"] = json.dumps(_plain(getattr(result, key)))
+    rf.write_record(f, f"fit/{label}", arrays, units=units, attrs=attrs, replace=replace)
+
+
+def read_fit_result(path: Path, label: str = "plant"):
+    """Rebuild the :class:`~acc_bench.fit.FitResult` stored in ``/fit/<label>``."""
+    from .fit import FitResult
+
+    arrays, attrs, _ = rf.read_record(path, f"fit/{label}")
+    j = {key: json.loads(attrs[f"{key}_json"]) for key in _FIT_JSON}
+    band = j["band_hz"]
+    if isinstance(band, dict):
+        band = {k: tuple(v) if v is not None else None for k, v in band.items()}
+    elif band is not None:
+        band = tuple(band)
+
+    def opt(name: str) -> float | None:
+        v = float(attrs[name])
+        return None if not np.isfinite(v) else v
+
+    return FitResult(
+        channel=attrs["channel"], names=tuple(j["names"]), values=arrays["values"], stderr=arrays["stderr"],
+        covariance=arrays["covariance"], ci95=arrays["ci95"], units=tuple(j["units"]), derived=j["derived"],
+        n_lines_used=int(attrs["n_lines_used"]), excluded=j["excluded"], chi2_red=float(attrs["chi2_red"]),
+        dof=int(attrs["dof"]), diagnostics=j["diagnostics"], band_hz=band, model=attrs["model"],
+        m_kg=float(attrs["m_kg"]), fs_hz=opt("fs_hz"), delay_samples=opt("delay_samples"),
+        fitted=tuple(j["fitted"]), correlation=arrays.get("correlation"),
+        scale_by_chi2=bool(attrs["scale_by_chi2"]))
+
+
+def read_fit(path: Path, label: str = "plant") -> dict[str, Any]:
+    """The stored fit's values (JSON form), mass, summary and covariance."""
+    arrays, attrs, _ = rf.read_record(path, f"fit/{label}")
+    return {"values": json.loads(attrs["values_json"]), "m_kg": float(attrs["m_kg"]),
+            "summary": json.loads(attrs["summary"]), "covariance": arrays["covariance"],
+            "names": json.loads(attrs["names_json"])}
+
+
+def read_frf_record(path: Path, label: str):
+    """Rebuild the stored :class:`~acc_bench.frf.FRF` of ``label``; also returns the flagged mask."""
+    d = read_frf(path, label)
+    rec = frf_mod.FRF(freq_hz=d["freq_hz"], H=d["H"], coherence=d["coherence"], n_avg=int(d["n_avg"]),
+                      estimator=str(d["estimator"]), sigma=d["sigma"], rel_error=d["rel_error"],
+                      excited=d["excited"], meta=json.loads(d["attrs"].get("meta", "{}")))
+    return rec, np.asarray(d["flagged"], dtype=bool)
+
+
+def characterise_noise(path: Path, p: Protocol):
+    from . import noise as noise_mod
+
+    group = rf.find_acq(path, "noise")
+    acq = read_acq(path, group)
+    out = {}
+    for ch in ("base_acc", "payload_acc"):
+        x = acq.channels[ch]
+        _finite(ch, x, group)
+        if acq.overload.get(ch) is not None and np.any(acq.overload[ch]):
+            raise DataError(f"{group}/{ch}: the noise record is clipped; check the sensor and its range")
+        out[ch] = noise_mod.characterise_noise(x, acq.fs_hz, control_fs_hz=p.bench.fs_hz)
+    return out, group
+
+
+def write_noise(f, stats: dict[str, Any], *, replace: bool, source: str) -> None:
+    for ch, s in stats.items():
+        rf.write_record(f, f"noise/{ch}", {
+            "freq_hz": s.freq_hz, "psd": s.psd, "mean": s.mean, "variance": s.variance, "R": s.R,
+        }, units={"freq_hz": "Hz", "psd": "(m/s^2)^2/Hz", "mean": "m/s^2", "variance": "(m/s^2)^2",
+                  "R": "(m/s^2)^2"},
+            attrs={"source": source, "stats": json.dumps(_plain(s.as_dict()))}, replace=replace,
+            dims={"psd": "freq_hz"})
+
+
+def read_noise(path: Path, ch: str = "payload_acc") -> dict[str, Any]:
+    arrays, attrs, _ = rf.read_record(path, f"noise/{ch}")
+    return {"stats": json.loads(attrs["stats"]), **arrays}
+
+
+# ----------------------------------------------------------------------------- the whole chain
+def new_run(lp: LoadedProtocol, out: Path, *, backend_url: str, caps, truth: dict | None, force: bool) -> Path:
+    p = lp.protocol
+    path = rf.create(out, protocol_text=lp.text, protocol_sha256=lp.sha256, protocol_path=lp.path,
+                     protocol_resolved_json=lp.resolved_json(), protocol_name=p.name, overrides=lp.overrides,
+                     backend=backend_url, seed=p.sim.seed if p.sim else None, truth=truth,
+                     channels=[{"name": n, "role": r, "unit": u} for n, r, u in (
+                         ("base_acc", "input: base accelerometer", INPUT_UNITS),
+                         ("payload_acc", "input: payload accelerometer", INPUT_UNITS),
+                         ("shaker", "output: shaker drive", "V"), ("coil", "output: voice-coil driver", "V"))],
+                     force=force)
+    import h5py  # noqa: F401  (runfile owns h5py; attrs via a transaction)
+
+    with rf.transaction(path) as f:
+        f.attrs["io_latency_samples"] = int(caps.io_latency_samples)
+        f.attrs["capabilities"] = json.dumps(_plain(dataclasses.asdict(caps)))
+    return path
+
+
+def run_identify(lp: LoadedProtocol, out: Path, *, daq: str | None = None, force: bool = False,
+                 progress: Callable[[str], Callable[[int, int], None] | None] | None = None,
+                 command: str = "identify") -> dict[str, Any]:
+    """Acquire, estimate and fit; returns the summary (also written to the run file)."""
+    p = lp.protocol
+    fs = p.bench.fs_hz
+    url = daq or p.bench.daq
+    backend, caps = open_bench(p, daq)
+    try:
+        truth = {"plant": backend.truth_dict()} if url == "sim" and hasattr(backend.backend, "truth_dict") else None
+        path = new_run(lp, out, backend_url=url, caps=caps, truth=_plain(truth) if truth else None, force=force)
+        seed = p.sim.seed if p.sim else 0
+        prog = progress or (lambda label: None)
+        for i, (label, cfg, output) in enumerate((("primary", p.identify.primary, "shaker"),
+                                                   ("secondary", p.identify.secondary, "coil"))):
+            rng = np.random.default_rng([seed, 100 + i])
+            exc = build_excitation(cfg, fs, rng)
+            sig = _with_tail(exc)
+            drive = {"shaker": np.zeros_like(sig), "coil": np.zeros_like(sig)}
+            drive[output] = sig
+            meta = {"kind": exc.kind, "period_samples": exc.period_samples, "n_periods": exc.n_periods,
+                    "n_transient_periods": cfg.n_transient_periods if exc.period_samples else 0,
+                    "band_hz": list(exc.band_hz), "output": output, "tail_samples": len(sig) - exc.n_samples,
+                    "params": _plain({k: v for k, v in exc.params.items() if k != "segments"})}
+            if exc.inst_freq_hz is not None and exc.period_samples is not None:
+                meta["inst_freq_period"] = np.round(exc.inst_freq_hz[: exc.period_samples], 3).tolist()
+            acquire(backend, path, label, drive, progress=prog(f"{label} ({output})"), command=command,
+                    attrs={"excitation": json.dumps(meta), "seed": seed, "rng_key": 100 + i})
+        n_noise = int(round(p.identify.noise.duration_s * fs))
+        zeros = np.zeros(n_noise)
+        acquire(backend, path, "noise", {"shaker": zeros, "coil": zeros}, progress=prog("noise (outputs 0 V)"),
+                command=command, attrs={"excitation": json.dumps({"kind": "none"}), "seed": seed})
+    finally:
+        backend.zero_outputs()
+        backend.close()
+    return analyse(path, p, force=True, command=command)
+
+
+def analyse(path: Path, p: Protocol, *, force: bool, command: str = "identify") -> dict[str, Any]:
+    """FRFs, fit and noise from the stored acquisitions, written in one transaction."""
+    frfs = {ch: estimate_frf(path, p, ch) for ch in ("primary", "secondary")}
+    with rf.transaction(path, command=f"{command} [frf]") as f:
+        for ch, (res, flagged, info) in frfs.items():
+            write_frf(f, ch, res, flagged, info, replace=force)
+    fits = fit_plant(path, p)
+    noise, noise_group = characterise_noise(path, p)
+    with rf.transaction(path, command=f"{command} [fit, noise]") as f:
+        for label, res in fits.items():
+            write_fit(f, label, res, replace=force, source="frf/primary, frf/secondary")
+        write_noise(f, noise, replace=force, source=noise_group)
+    return summary(path)
+
+
+def summary(path: Path) -> dict[str, Any]:
+    """The identification summary: fitted values under their unit-suffixed names."""
+    fit = read_fit(path)
+    out: dict[str, Any] = {"run": str(path)}
+    out.update(fit["values"])
+    out["fit"] = fit["summary"]
+    noise_all = {}
+    for ch in ("base_acc", "payload_acc"):
+        if rf.has_group(path, f"noise/{ch}"):
+            noise_all[ch] = read_noise(path, ch)["stats"]
+    if "payload_acc" in noise_all:
+        s = noise_all["payload_acc"]
+        out["noise_mean"] = s["noise_mean"]
+        out["noise_var"] = s["noise_var"]
+        out["R"] = s["R"]
+    out["noise"] = noise_all
+    frf_info = {}
+    for ch in ("primary", "secondary"):
+        if rf.has_group(path, f"frf/{ch}"):
+            a = rf.read_attrs(path, f"frf/{ch}")
+            frf_info[ch] = {k: a[k] for k in ("estimator", "n_clipped_samples", "n_flagged_lines") if k in a}
+    out["frf"] = frf_info
+    attrs = rf.read_attrs(path, "/")
+    if rf.has_group(path, "truth/plant"):
+        out["truth"] = rf.read_attrs(path, "truth/plant")
+    out["backend"] = attrs.get("backend")
+    return out
+
+
+# ----------------------------------------------------------------------------- figures
+def write_figures(path: Path, p: Protocol, outdir: Path) -> list[Path]:
+    """PNG figures of the identification: each FRF with the fit and its 95 % band and the
+    coherence; each accelerometer's noise with its histogram, fitted normal and PSD."""
+    from . import fit as fit_mod
+    from .plots import frf as plots_frf
+    from .plots import noise as plots_noise
+
+    outdir.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    fit = read_fit_result(path)
+    band = tuple(p.identify.fit.band_hz)
+    titles = {"primary": "Primary channel: base to payload acceleration (Eq. 4)",
+              "secondary": "Secondary channel: coil volts to payload acceleration (Eq. 39)"}
+    units = {"primary": "(m/s²)/(m/s²)", "secondary": "(m/s²)/V"}
+    for ch in ("primary", "secondary"):
+        if not rf.has_group(path, f"frf/{ch}"):
+            continue
+        rec, flagged = read_frf_record(path, ch)
+        sel = (rec.freq_hz >= band[0]) & (rec.freq_hz <= band[1])
+        dense = np.geomspace(max(band[0], rec.freq_hz[sel][0]), band[1], 800)
+        mb = fit_mod.model_band(fit, dense, channel=ch)
+        shown = _band_view(rec, band)
+        fig = plots_frf.plot_frf(shown, fit_H=(dense, mb.H), fit_band=(mb.mag_lo, mb.mag_hi),
+                                 mask=shown.excited & ~flagged[sel], title=titles[ch], label="measured",
+                                 fit_label="fit (95 % band)", h_unit=units[ch])
+        out = outdir / f"frf_{ch}.png"
+        fig.savefig(out, dpi=110)
+        written.append(out)
+    group = rf.find_acq(path, "noise")
+    acq = read_acq(path, group)
+    stats, _ = characterise_noise(path, p)
+    for ch, st in stats.items():
+        fig = plots_noise.plot_noise(acq.channels[ch], acq.fs_hz, st,
+                                     title=f"Accelerometer noise: {ch.replace('_', ' ')}")
+        out = outdir / f"noise_{ch}.png"
+        fig.savefig(out, dpi=110)
+        written.append(out)
+    return written
+
+
+def _band_view(rec, band: tuple[float, float]):
+    """The FRF restricted to the lines in ``band`` (for plotting)."""
+    sel = (rec.freq_hz >= band[0]) & (rec.freq_hz <= band[1])
+    return dataclasses.replace(rec, freq_hz=rec.freq_hz[sel], H=rec.H[sel], coherence=rec.coherence[sel],
+                               sigma=rec.sigma[sel], rel_error=rec.rel_error[sel], excited=rec.excited[sel])

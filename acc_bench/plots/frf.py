@@ -1,0 +1,125 @@
+"""Figures of frequency responses (:class:`acc_bench.frf.FRF`): magnitude, phase, coherence."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Sequence
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from ..frf import FRF
+
+
+def _axes(ax: Sequence["Axes"] | None, n: int, figsize: tuple[float, float]) -> tuple["Figure", list["Axes"]]:
+    """``n`` stacked axes sharing x on a new Agg figure, or the caller's ``n`` axes."""
+    if ax is None:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=figsize, layout="constrained")
+        FigureCanvasAgg(fig)
+        axes = list(fig.subplots(n, 1, sharex=True, squeeze=False, height_ratios=[3, 2, 1.3])[:, 0])
+        return fig, axes
+    axes = list(ax)
+    if len(axes) != n:
+        raise ValueError(f"ax must be a sequence of {n} Axes, got {len(axes)}")
+    return axes[0].figure, axes
+
+
+def _db(mag: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return 20.0 * np.log10(mag)
+
+
+def plot_frf(
+    frf: "FRF",
+    *,
+    fit_H: np.ndarray | tuple[np.ndarray, np.ndarray] | None = None,
+    fit_band: tuple[np.ndarray, np.ndarray] | None = None,
+    mask: np.ndarray | None = None,
+    title: str | None = None,
+    label: str | None = None,
+    fit_label: str = "fit",
+    h_unit: str | None = None,
+    show_sigma: bool = True,
+    ax: Sequence["Axes"] | None = None,
+) -> "Figure":
+    """Magnitude (dB), phase (deg) and coherence of an FRF, with an optional fitted model.
+
+    Lines in ``mask`` (default ``frf.excited``) are drawn in colour, the others in grey.  With
+    ``show_sigma`` the measured magnitude carries its 2-sigma band ``|H| (1 +- 2 rel_error)``.
+
+    Parameters
+    ----------
+    frf : the estimate.
+    fit_H : model response, complex, either on ``frf.freq_hz`` (same shape) or as a
+        ``(freq_hz, H)`` pair for a dense curve.
+    fit_band : ``(lo, hi)`` magnitude bounds of the model, in the units of H (not dB), on the
+        model's frequencies (e.g. a 95 % band from the fit covariance).
+    mask : (n_lines,) bool lines to emphasise, e.g. ``select_lines(...).mask``.
+    title : figure title; default the estimator and number of averages.
+    label : legend entry of the measurement; default the estimator.
+    fit_label : legend entry of the model.
+    h_unit : unit of H for the axis label; default ``frf.meta["h_unit"]``.
+    show_sigma : draw the measurement's 2-sigma magnitude band.
+    ax : three Axes (magnitude, phase, coherence); None for a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig, (ax_m, ax_p, ax_c) = _axes(ax, 3, (8.0, 7.5))
+    f = frf.freq_hz
+    pos = f > 0  # log frequency axis: the DC line is not drawn
+    use = np.asarray(frf.excited if mask is None else mask, dtype=bool) & pos
+    rest = ~use & pos
+    mag = np.abs(frf.H)
+    mag_db = _db(mag)
+    phase_deg = np.degrees(np.angle(frf.H))
+    unit = h_unit if h_unit is not None else frf.meta.get("h_unit", "-")
+    name = label if label is not None else f"measured ({frf.estimator})"
+
+    ax_m.plot(f[rest], mag_db[rest], ".", color="0.75", ms=2, label="not used")
+    ax_m.plot(f[use], mag_db[use], ".-", color="C0", ms=3, lw=0.7, label=name)
+    if show_sigma:
+        lo = np.maximum(mag * (1 - 2 * frf.rel_error), mag * 1e-3)
+        hi = mag * (1 + 2 * frf.rel_error)
+        ax_m.fill_between(f[use], _db(lo[use]), _db(hi[use]), color="C0", alpha=0.2, lw=0, label="2-sigma")
+    ax_p.plot(f[rest], phase_deg[rest], ".", color="0.75", ms=2)
+    ax_p.plot(f[use], phase_deg[use], ".-", color="C0", ms=3, lw=0.7)
+    ax_c.plot(f[rest], frf.coherence[rest], ".", color="0.75", ms=2)
+    ax_c.plot(f[use], frf.coherence[use], ".-", color="C0", ms=3, lw=0.7)
+
+    if fit_H is not None:
+        if isinstance(fit_H, tuple):
+            f_fit, H_fit = (np.asarray(v) for v in fit_H)
+        else:
+            f_fit, H_fit = f, np.asarray(fit_H)
+        keep = f_fit > 0
+        ax_m.plot(f_fit[keep], _db(np.abs(H_fit[keep])), color="C3", lw=1.4, label=fit_label)
+        ax_p.plot(f_fit[keep], np.degrees(np.angle(H_fit[keep])), color="C3", lw=1.4)
+        if fit_band is not None:
+            b_lo, b_hi = (np.asarray(v) for v in fit_band)
+            ax_m.fill_between(f_fit[keep], _db(b_lo[keep]), _db(b_hi[keep]), color="C3", alpha=0.2, lw=0,
+                              label=f"{fit_label} band")
+
+    for a in (ax_m, ax_p, ax_c):
+        a.set_xscale("log")
+    shown = mag_db[use][np.isfinite(mag_db[use])]
+    if shown.size:  # frame the used lines; unexcited noise lines may fall outside
+        ax_m.set_ylim(shown.min() - 15.0, shown.max() + 10.0)
+    ax_m.set_ylabel(f"|H| (dB re 1 {unit})")
+    ax_p.set_ylabel("phase (deg)")
+    ax_p.set_ylim(-185, 185)
+    ax_p.set_yticks([-180, -90, 0, 90, 180])
+    ax_c.set_ylabel("coherence γ² (-)")
+    ax_c.set_ylim(-0.02, 1.05)
+    ax_c.set_xlabel("frequency (Hz)")
+    for a in (ax_m, ax_p, ax_c):
+        a.grid(True, which="both", alpha=0.3)
+    ax_m.legend(loc="best", fontsize="small")
+    fig.suptitle(title if title is not None else f"FRF, {frf.estimator}, {frf.n_avg} averages")
+    return fig
