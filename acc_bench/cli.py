@@ -319,6 +319,63 @@ def sweep(
                        f"RMS {obj['rms_v']:.3g} V\n  " + "\n  ".join(obj["files"]))
 
 
+# ============================================================================ synthesize
+@app.command()
+def synthesize(
+    source: Annotated[Path, typer.Argument(exists=True, dir_okay=False,
+                                           help="Run file from identify, or a plant file (TOML, e.g. data/paper_plant.toml).")],
+    out: Annotated[Optional[Path], typer.Option("-o", "--out", help="With a plant file: run file to create for the design.")] = None,
+    set_: SetOpt = None,
+    allow_unstable: Annotated[bool, typer.Option("--allow-unstable", help="Keep an unstable or marginal design.")] = False,
+    force: ForceOpt = False,
+    figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write the Bode figure.")] = True,
+    as_json: JsonOpt = False,
+) -> None:
+    """Design feedforward, LQR, Kalman filter and Luenberger observer, with stability checks."""
+    from . import protocol as P
+    from . import synthesize as synth
+
+    if source.suffix.lower() == ".toml":
+        from .synthesis import load_plant_file
+
+        plant, R, extras = load_plant_file(source)
+        base = 'name = "plant-file"\n[bench]\nm_kg = %r\nfs_hz = %r\n[sim.truth]\nm_kg = 1.0\nk_n_per_m = 1.0\nc_ns_per_m = 1.0\nku_n_per_v = 1.0\n' % (
+            plant.m_kg, float(extras.get("fs_hz", 5000.0)))
+        proto = P.loads(base, where=str(source), overrides=set_ or ())
+        design = synth.synthesize(plant, R, fs_hz=proto.bench.fs_hz, cfg=proto.design, allow_unstable=allow_unstable)
+        run = out
+        if run is not None:
+            text = source.read_text()
+            import hashlib
+
+            from . import runfile as rf
+
+            rf.create(run, protocol_text=text, protocol_sha256=hashlib.sha256(text.encode()).hexdigest(),
+                      protocol_path=str(source), protocol_resolved_json=json.dumps(P.to_dict(proto)),
+                      protocol_name=f"plant file {source.name}", backend="none", force=force)
+            synth.write_design(run, design, source=str(source), force=force, command="synthesize " + str(source))
+        fig_dir = (run.with_name(run.stem + "_figures") if run else source.with_name(source.stem + "_figures"))
+    else:
+        run = source
+        p = _protocol_of(run, set_)
+        plant, R, _ = synth.plant_from_run(run)
+        design = synth.synthesize(plant, R, fs_hz=p.bench.fs_hz, cfg=p.design, allow_unstable=allow_unstable)
+        synth.write_design(run, design, source="fit/plant, noise/payload_acc", force=force,
+                           command="synthesize" + ("".join(f" --set {x}" for x in set_ or ())))
+        fig_dir = figures_dir(run)
+    s = synth.summary(design)
+    if figures:
+        from .plots import synthesis as plots_syn
+        from .synthesis import design_response
+
+        fig_dir.mkdir(parents=True, exist_ok=True)
+        fig = plots_syn.plot_design_bode(design_response(design))
+        path = fig_dir / "design_bode.png"
+        fig.savefig(path, dpi=110)
+        s["figures"] = [str(path)]
+    emit(synth._jsonable(s), as_json, synth.table(s) + ("\n\n  figure: " + s["figures"][0] if s.get("figures") else ""))
+
+
 # ============================================================================ entry point
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status (errors as one line on stderr)."""

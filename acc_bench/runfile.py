@@ -378,3 +378,56 @@ def write_drive_file(path: str | Path, excitation: Any, *, protocol_text: str, p
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+_SUFFIX_UNITS = (("_rad_per_s", "rad/s"), ("_n_per_m", "N/m"), ("_ns_per_m", "N s/m"), ("_n_per_v", "N/V"),
+                 ("_kg", "kg"), ("_hz", "Hz"), ("_db", "dB"), ("_deg", "deg"), ("_s", "s"), ("_v", "V"))
+
+
+def units_for(name: str) -> str:
+    """Units of a dataset from its unit-suffixed name (house rule 3); "1" when dimensionless."""
+    leaf = name.rsplit("/", 1)[-1]
+    for suffix, unit in _SUFFIX_UNITS:
+        if leaf.endswith(suffix):
+            return unit
+    return {"K_continuous": "[V/m, V/(m/s)]", "K_discrete": "[V/m, V/(m/s)]", "K": "[V/m, V/(m/s)]",
+            "poles_continuous": "rad/s", "R": "(m/s^2)^2", "Q": "[m^2, (m/s)^2]"}.get(leaf, "1")
+
+
+def write_tree(f: h5py.File, group: str, arrays: Mapping[str, Any], *, replace: bool = False,
+               attrs: Mapping[str, Any] | None = None) -> None:
+    """Write a flat ``{"sub/name": value}`` mapping as nested groups, every dataset with units."""
+    if group in f:
+        if not replace:
+            raise RunFileError(f"{f.filename}: group /{group} exists; use --force to replace it")
+        del f[group]
+    g = f.create_group(group)
+    for key, value in arrays.items():
+        if isinstance(value, str):
+            d = g.create_dataset(key, data=value, dtype=_STR)
+        else:
+            d = g.create_dataset(key, data=np.asarray(value))
+        d.attrs["units"] = units_for(key)
+    if attrs:
+        _write_attrs(g, attrs)
+
+
+def read_tree(path: str | Path, group: str) -> dict[str, Any]:
+    """Read a group written by :func:`write_tree` back to a flat ``{"sub/name": value}``."""
+    check_file(path)
+    out: dict[str, Any] = {}
+    with h5py.File(path, "r") as f:
+        if group not in f:
+            raise RunFileError(f"{path}: has no /{group}")
+
+        def visit(name: str, obj: Any) -> None:
+            if isinstance(obj, h5py.Dataset):
+                v = obj[()]
+                if isinstance(v, bytes):
+                    v = v.decode("utf-8")
+                elif isinstance(v, np.generic):
+                    v = v.item()
+                out[name] = v
+
+        f[group].visititems(visit)
+    return out

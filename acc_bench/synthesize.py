@@ -1,0 +1,159 @@
+"""The synthesis stage: identified plant and R from a run file (or a plant file) -> /design.
+
+Computation lives in :mod:`acc_bench.synthesis`; this module reads the stage's inputs, maps the
+protocol's ``[design]`` table onto :func:`~acc_bench.synthesis.design_from_plant`, and writes the
+design (every matrix, gain, pole and weight, with ``dt_s``) and its stability reports.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import runfile as rf
+from . import synthesis as syn
+from .errors import DesignError, RunFileError
+from .plant import Plant
+from .protocol import Design as DesignCfg
+
+DESIGN_GROUP = "design/acc"
+
+
+def design_kwargs(cfg: DesignCfg) -> dict[str, Any]:
+    """``design_from_plant`` keyword arguments from the protocol's [design] table."""
+    kw: dict[str, Any] = dict(
+        q=cfg.kalman_q, Q_l=np.diag(cfg.lqr_q), R_l=cfg.lqr_r, gain_form=cfg.lqr_form,
+        alpha_rad_per_s=cfg.alpha_rad_s, n=cfg.n, observer_input=cfg.observer_input,
+    )
+    if cfg.td_r is not None:
+        kw["td_r"] = cfg.td_r
+    if cfg.td_h0 is not None:
+        kw["td_h0_s"] = cfg.td_h0
+    if cfg.luenberger_speed is not None:
+        kw["luenberger_speed"] = cfg.luenberger_speed
+    if not np.all(np.linalg.eigvalsh(np.diag(cfg.lqr_q)) >= 0) or max(cfg.lqr_q) <= 0:
+        raise DesignError(f"design.lqr_q = {list(cfg.lqr_q)}: Q_l must be positive semi-definite and not zero")
+    return kw
+
+
+def plant_from_run(path: Path) -> tuple[Plant, float, dict[str, Any]]:
+    """The identified plant and R stored by identify (``/fit/plant``, ``/noise/payload_acc``)."""
+    from .identify import read_fit, read_noise
+
+    if not rf.has_group(path, "fit/plant"):
+        raise RunFileError(f"{path}: has no /fit/plant; run `acc-bench identify` (or `acc-bench fit`) first")
+    fit = read_fit(path)
+    v = fit["values"]
+    if "ku_n_per_v" not in v:
+        raise RunFileError(f"{path}: /fit/plant has no k_u (secondary channel not identified)")
+    plant = Plant(fit["m_kg"], v["k_n_per_m"]["value"], v["c_ns_per_m"]["value"], v["ku_n_per_v"]["value"])
+    if not rf.has_group(path, "noise/payload_acc"):
+        raise RunFileError(f"{path}: has no /noise/payload_acc; run `acc-bench noise` first")
+    R = float(read_noise(path)["stats"]["R"]["value"])
+    return plant, R, {"source": "fit/plant, noise/payload_acc"}
+
+
+def synthesize(plant: Plant, R: float, *, fs_hz: float, cfg: DesignCfg, allow_unstable: bool = False) -> syn.Design:
+    if cfg.kalman_r is not None:
+        R = cfg.kalman_r
+    if not (math.isfinite(R) and R > 0):
+        raise DesignError(f"R = {R!r}: the measurement-noise variance must be > 0")
+    return syn.design_from_plant(plant, fs_hz=fs_hz, R=R, allow_unstable=allow_unstable, **design_kwargs(cfg))
+
+
+def _report_dict(rep: syn.StabilityReport) -> dict[str, Any]:
+    return {
+        "observer": rep.observer, "mode": rep.mode, "stable": rep.stable, "spectral_radius": rep.spectral_radius,
+        "gain_margin_db": rep.gain_margin_db, "gm_freq_hz": rep.gm_freq_hz,
+        "phase_margin_deg": rep.phase_margin_deg, "pm_freq_hz": rep.pm_freq_hz,
+        "modulus_margin": rep.modulus_margin, "observability_rank": rep.observability_rank,
+        "observer_poles_z": [[z.real, z.imag] for z in rep.observer_poles],
+        "lqr_poles_z": [[z.real, z.imag] for z in rep.lqr_poles],
+        "n_closed_loop_states": int(rep.eigenvalues.size),
+    }
+
+
+def summary(design: syn.Design) -> dict[str, Any]:
+    """The design's numbers for the table and ``--json``."""
+    lqr, kf, lu, ff, td = design.lqr, design.kalman, design.luenberger, design.feedforward, design.td
+    return {
+        "plant": design.plant.as_dict() | {"fn_hz": design.plant.fn_hz, "zeta": design.plant.zeta},
+        "fs_hz": design.fs_hz, "dt_s": design.dt_s, "R": design.R,
+        "k1": lqr.k1, "k2": lqr.k2, "lqr_form": lqr.gain_form,
+        "lqr": {"K_continuous": lqr.K_continuous[0].tolist(), "K_discrete": lqr.K_discrete[0].tolist(),
+                "poles_continuous_rad_s": [[p.real, p.imag] for p in lqr.poles_continuous],
+                "Q_l": np.diag(lqr.Q_l).tolist(), "R_l": float(lqr.R_l[0, 0])},
+        "kalman": {"K_filter": kf.K_filter[:, 0].tolist(), "L_predictor": kf.L_predictor[:, 0].tolist(),
+                   "Q": kf.Q.tolist(), "R": float(kf.R[0, 0]),
+                   "poles_z": [[p.real, p.imag] for p in kf.poles]},
+        "luenberger": {"K_filter": lu.K_filter[:, 0].tolist(), "speed_factor": lu.speed_factor, "zeta": lu.zeta,
+                       "poles_z": [[p.real, p.imag] for p in lu.poles],
+                       "poles_continuous_rad_s": [[p.real, p.imag] for p in lu.poles_continuous]},
+        "feedforward": {"alpha_rad_s": ff.alpha_rad_per_s, "n": ff.n, "method": ff.method},
+        "td": {"r": td.r, "h0_s": td.h0_s},
+        "observer_input": design.observer_input, "feedthrough": design.feedthrough,
+        "stability": [_report_dict(r) for r in design.stability],
+    }
+
+
+def write_design(path: Path, design: syn.Design, *, source: str, force: bool, command: str) -> None:
+    arrays = design.to_arrays()
+    with rf.transaction(path, command=command) as f:
+        if DESIGN_GROUP in f and not force:
+            raise RunFileError(f"{path}: /{DESIGN_GROUP} exists; use --force to replace it")
+        rf.write_tree(f, DESIGN_GROUP, arrays, replace=force,
+                      attrs={"source": source, "fs_hz": design.fs_hz, "dt_s": design.dt_s,
+                             "summary": json.dumps(_jsonable(summary(design)))})
+
+
+def read_design(path: Path) -> syn.Design:
+    if not rf.has_group(path, DESIGN_GROUP):
+        raise RunFileError(f"{path}: has no /{DESIGN_GROUP}; run `acc-bench synthesize` first")
+    arrays = rf.read_tree(path, DESIGN_GROUP)
+    return syn.Design.from_arrays(arrays)
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return _jsonable(obj.item())
+    if isinstance(obj, complex):
+        return [obj.real, obj.imag]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def table(s: dict[str, Any]) -> str:
+    p = s["plant"]
+    lines = [
+        f"design at {s['fs_hz']:g} Hz (dt = {s['dt_s'] * 1e6:.1f} us) for m = {p['m_kg']:.4g} kg, "
+        f"k = {p['k_n_per_m']:.6g} N/m, c = {p['c_ns_per_m']:.4g} N s/m, k_u = {p['ku_n_per_v']:.4g} N/V "
+        f"(f_n = {p['fn_hz']:.3f} Hz, zeta = {p['zeta']:.4f}), R = {s['R']:.4g} (m/s^2)^2",
+        "",
+        f"  LQR ({s['lqr_form']} gain, Q_l = diag{tuple(s['lqr']['Q_l'])}, R_l = {s['lqr']['R_l']:g}):",
+        f"    k1 = {s['k1']:.6g} V/m    k2 = {s['k2']:.6g} V/(m/s)",
+        f"  Kalman filter (current-estimate form) K = [{s['kalman']['K_filter'][0]:.4e}, {s['kalman']['K_filter'][1]:.4e}], "
+        f"poles |z| = " + ", ".join(f"{math.hypot(*z):.6f}" for z in s["kalman"]["poles_z"]),
+        f"  Luenberger ({s['luenberger']['speed_factor']:g}x the plant's speed) K = [{s['luenberger']['K_filter'][0]:.4e}, "
+        f"{s['luenberger']['K_filter'][1]:.4e}], poles |z| = " + ", ".join(f"{math.hypot(*z):.6f}" for z in s["luenberger"]["poles_z"]),
+        f"  feedforward: weak integrators alpha = {s['feedforward']['alpha_rad_s']:.4g} rad/s, n = {s['feedforward']['n']}, "
+        f"{s['feedforward']['method']} discretisation; TD r = {s['td']['r']:.4g}, h0 = {s['td']['h0_s']:.4g} s",
+        "",
+        f"  {'closed loop':<16}{'stable':>8}{'spectral radius':>18}{'gain margin':>14}{'phase margin':>15}{'modulus margin':>16}",
+    ]
+    for r in s["stability"]:
+        gm = "inf" if r["gain_margin_db"] is None else f"{r['gain_margin_db']:.1f} dB"
+        pm = "inf" if r["phase_margin_deg"] is None else f"{r['phase_margin_deg']:.1f} deg"
+        lines.append(f"  {r['observer'] + ' ' + r['mode']:<16}{'yes' if r['stable'] else 'NO':>8}"
+                     f"{r['spectral_radius']:>18.9f}{gm:>14}{pm:>15}{r['modulus_margin']:>16.3f}")
+    return "\n".join(lines)
