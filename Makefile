@@ -10,7 +10,7 @@ RUN    ?= runs/demo.h5
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test,audio]'
+	$(BIN)/python -m pip install --quiet -e '.[test,audio,ni]'
 	@touch $(STAMP)
 
 setup: $(STAMP)

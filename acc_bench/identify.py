@@ -60,6 +60,7 @@ def sim_config(p: Protocol):
         shaker_suspension_hz=s.shaker.suspension_hz,
         shaker_suspension_zeta=s.shaker.suspension_zeta,
         shaker_electrical_hz=s.shaker.electrical_hz,
+        shaker_amplifier_hz=s.shaker.amplifier_hz,
         higher_mode_hz=None if hm is None else hm.hz,
         higher_mode_zeta=0.02 if hm is None else hm.zeta,
         higher_mode_mass_ratio=0.05 if hm is None else hm.mass_ratio,

@@ -62,6 +62,8 @@ class SimShaker:
     suspension_hz: float = _f(3.0, lo=0.0, lo_open=True, unit="Hz")
     suspension_zeta: float = _f(0.2, lo=0.0, lo_open=True)
     electrical_hz: float = _f(2000.0, lo=0.0, lo_open=True, unit="Hz")
+    amplifier_hz: float | None = _f(1000.0, lo=0.0, lo_open=True, unit="Hz",
+                                    doc="power amplifier roll-off (2nd-order Butterworth)")
 
 
 @dataclasses.dataclass(frozen=True)
