@@ -29,6 +29,10 @@ demo: $(STAMP)
 sysdeps:
 	@sh scripts/sysdeps.sh
 
+# one BLAS thread per process: the suite's small matrices gain nothing from threads, and on a
+# loaded 2-core machine OpenBLAS's threading makes expm several times slower
+export OPENBLAS_NUM_THREADS ?= 1
+
 test: $(STAMP) sysdeps
 	$(BIN)/python -m pytest -q
 

@@ -304,18 +304,26 @@ def fit_plant(path: Path, p: Protocol, *, delay_samples: float | None = None):
         result = fit_mod.fit_joint(primary=_frf_like(prim), secondary=_frf_like(sec), fs_hz=p.bench.fs_hz,
                                    delay_samples=delay_samples, model=o.secondary_model, band_hz=band,
                                    coherence_min=o.coherence_min, **common)
-        return {"plant": result}
+        return {"plant": fit_mod.account_for_estimated_sigma(result, _sigma_dof(prim, sec))}
     pf = fit_mod.fit_primary(prim["freq_hz"], prim["H"], prim["sigma"], coherence=prim["coherence"],
                              flagged=prim["flagged"], band_hz=band, coherence_min=o.coherence_min, **common)
-    out = {"plant": pf}
+    # the secondary fit takes the primary's raw covariance; each is corrected once, below
+    out = {"plant": fit_mod.account_for_estimated_sigma(pf, _sigma_dof(prim))}
     if sec is not None:
         sf = fit_mod.fit_secondary(sec["freq_hz"], sec["H"], sec["sigma"], coherence=sec["coherence"],
-                                   flagged=sec["flagged"], k_n_per_m=pf.value("k_n_per_m"),
-                                   c_ns_per_m=pf.value("c_ns_per_m"), fs_hz=p.bench.fs_hz,
+                                   flagged=sec["flagged"], primary=pf, fs_hz=p.bench.fs_hz,
                                    delay_samples=delay_samples, model=o.secondary_model, band_hz=band,
                                    coherence_min=o.coherence_min, **common)
-        out["plant"] = sf
+        out["plant"] = fit_mod.account_for_estimated_sigma(sf, _sigma_dof(sec))
     return out
+
+
+def _sigma_dof(*frfs: dict[str, Any]) -> float | None:
+    """Degrees of freedom behind the stored FRFs' sigma (the smallest), None if asymptotic."""
+    dofs = [json.loads(d["attrs"].get("meta", "{}")).get("sigma_dof") for d in frfs]
+    if any(v is None for v in dofs):
+        return None
+    return float(min(dofs))
 
 
 def _frf_like(d: dict[str, Any]) -> dict[str, Any]:
@@ -544,7 +552,7 @@ def write_figures(path: Path, p: Protocol, outdir: Path) -> list[Path]:
         shown = _band_view(rec, band)
         fig = plots_frf.plot_frf(shown, fit_H=(dense, mb.H), fit_band=(mb.mag_lo, mb.mag_hi),
                                  mask=shown.excited & ~flagged[sel], title=titles[ch], label="measured",
-                                 fit_label="fit (95 % band)", h_unit=units[ch])
+                                 fit_label="fit", h_unit=units[ch])
         out = outdir / f"frf_{ch}.png"
         fig.savefig(out, dpi=110)
         written.append(out)

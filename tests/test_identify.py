@@ -111,8 +111,8 @@ def test_other_truths_with_set(tmp_path, capsys, paper_protocol, fn_hz, zeta):
 
 def test_cli_table_and_figures(tmp_path, capsys, paper_protocol):
     out = tmp_path / "r.h5"
-    code, stdout, err = run_cli(capsys, "identify", paper_protocol, "-o", out, "--set", "identify.primary.n_periods=4",
-                                "--set", "identify.secondary.n_periods=4", "--set", "identify.noise.duration_s=2")
+    code, stdout, err = run_cli(capsys, "identify", paper_protocol, "-o", out, "--set", "identify.primary.n_periods=5",
+                                "--set", "identify.secondary.n_periods=5", "--set", "identify.noise.duration_s=2")
     assert code == 0, err
     assert "k [N/m]" in stdout and "truth" in stdout
     figs = sorted(p.name for p in (tmp_path / "r_figures").glob("*.png"))
@@ -178,8 +178,8 @@ def test_clipped_channel_is_flagged_and_left_out(tmp_path, capsys, paper_protoco
     out = tmp_path / "clip.h5"
     code, stdout, err = run_cli(capsys, "identify", paper_protocol, "-o", out, "--json", "--no-figures",
                                 "--set", "sim.sensors.payload_acc.adc_range=25.0",
-                                "--set", "identify.primary.n_periods=4", "--set", "identify.secondary.amplitude_v=0.05",
-                                "--set", "identify.secondary.n_periods=4", "--set", "identify.noise.duration_s=2")
+                                "--set", "identify.primary.n_periods=5", "--set", "identify.secondary.amplitude_v=0.05",
+                                "--set", "identify.secondary.n_periods=5", "--set", "identify.noise.duration_s=2")
     assert code == 0, err
     s = json.loads(stdout)
     assert s["frf"]["primary"]["n_clipped_samples"] > 0
