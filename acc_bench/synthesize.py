@@ -144,7 +144,7 @@ def table(s: dict[str, Any]) -> str:
         f"    k1 = {s['k1']:.6g} V/m    k2 = {s['k2']:.6g} V/(m/s)",
         f"  Kalman filter (current-estimate form) K = [{s['kalman']['K_filter'][0]:.4e}, {s['kalman']['K_filter'][1]:.4e}], "
         f"poles |z| = " + ", ".join(f"{math.hypot(*z):.6f}" for z in s["kalman"]["poles_z"]),
-        f"  Luenberger ({s['luenberger']['speed_factor']:g}x the plant's speed) K = [{s['luenberger']['K_filter'][0]:.4e}, "
+        f"  Luenberger (poles {s['luenberger']['speed_factor']:g}x as fast as the LQR closed loop's) K = [{s['luenberger']['K_filter'][0]:.4e}, "
         f"{s['luenberger']['K_filter'][1]:.4e}], poles |z| = " + ", ".join(f"{math.hypot(*z):.6f}" for z in s["luenberger"]["poles_z"]),
         f"  feedforward: weak integrators alpha = {s['feedforward']['alpha_rad_s']:.4g} rad/s, n = {s['feedforward']['n']}, "
         f"{s['feedforward']['method']} discretisation; TD r = {s['td']['r']:.4g}, h0 = {s['td']['h0_s']:.4g} s",
