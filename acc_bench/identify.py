@@ -67,6 +67,7 @@ def sim_config(p: Protocol):
         sensors={name: SensorConfig(**s.sensors.resolved(name)) for name in ("base_acc", "payload_acc")},
         io_delay_samples=s.io_delay_samples,
         dac_range_v=s.dac_range_v,
+        pace=s.pace,
     )
 
 

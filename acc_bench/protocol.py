@@ -106,6 +106,7 @@ class Sim:
     seed: int = _f(0, lo=0)
     io_delay_samples: int = _f(0, lo=0, hi=10_000, unit="samples")
     dac_range_v: float = _f(10.0, lo=0.0, lo_open=True, unit="V")
+    pace: float = _f(0.0, lo=0.0, doc="0: as fast as possible; 1: real time (demos, abort tests)")
     shaker: SimShaker = _f(SimShaker())
     sensors: SimSensors = _f(SimSensors())
     higher_mode: HigherMode | None = _f(None)

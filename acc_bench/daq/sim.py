@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from collections.abc import Mapping
 from typing import Any, NamedTuple
 
@@ -160,6 +161,9 @@ class SimConfig:
     stuck_sensor : input name that freezes at ``stuck_at_s`` (None for none).
     stuck_at_s : time into each acquisition at which ``stuck_sensor`` freezes, s.
     block_s : length of the blocks ``playrec`` works in (abort and progress granularity), s.
+    pace : 0 (default) runs as fast as possible in virtual time; ``pace > 0`` paces the blocks
+        so that virtual time runs ``pace`` times as fast as wall-clock time (1: real time), for
+        demos and for tests that interrupt an acquisition.  The data do not depend on it.
     """
 
     truth: Plant = dataclasses.field(default_factory=_paper_plant)
@@ -181,6 +185,7 @@ class SimConfig:
     stuck_sensor: str | None = None
     stuck_at_s: float = 0.0
     block_s: float = 0.1
+    pace: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.truth, Plant):
@@ -209,6 +214,7 @@ class SimConfig:
         if self.stuck_sensor is not None and self.stuck_sensor not in INPUTS:
             raise ProtocolError(f"SimConfig.stuck_sensor must be one of {list(INPUTS)} or None, got {self.stuck_sensor!r}")
         _positive("SimConfig", "stuck_at_s", self.stuck_at_s, allow_zero=True)
+        _positive("SimConfig", "pace", self.pace, allow_zero=True)
         if not isinstance(self.sensors, Mapping):
             raise ProtocolError(f"SimConfig.sensors must be a mapping of input name -> SensorConfig, got {self.sensors!r}")
         sensors = {}
@@ -432,6 +438,7 @@ class SimBench:
         done = 0
         status = "complete"
         events: list[dict] = []
+        t_start = time.monotonic()
         while done < n_total:
             if abort_event is not None and abort_event.is_set():
                 status = "aborted"
@@ -461,6 +468,10 @@ class SimBench:
             done = stop
             if progress is not None:
                 progress(done, n_total)
+            if cfg.pace > 0:
+                ahead = done / fs / cfg.pace - (time.monotonic() - t_start)
+                if ahead > 0:
+                    time.sleep(ahead)
 
         channels = {name: arr[:done] for name, arr in channels.items()}
         overload = {name: arr[:done] for name, arr in overload.items()}
