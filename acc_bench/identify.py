@@ -88,7 +88,7 @@ def open_bench(p: Protocol, daq: str | None = None):
     if url == "sim":
         backend = open_backend("sim", config=sim_config(p))
     else:
-        backend = open_backend(url, fs_hz=p.bench.fs_hz)
+        backend = open_backend(url, fs_hz=p.bench.fs_hz, **p.bench.daq_options)
     safe = SafeBackend(backend, safety_limits(p), fs_hz=p.bench.fs_hz)
     caps = safe.open()
     return safe, caps

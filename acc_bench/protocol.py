@@ -45,6 +45,8 @@ class Bench:
     m_kg: float = _f(lo=0.0, lo_open=True, unit="kg", doc="weighed payload mass, known to the fit")
     fs_hz: float = _f(5000.0, lo=100.0, hi=200_000.0, unit="Hz", doc="sample and control rate")
     daq: str = _f("sim", doc="backend URL: sim, udp://HOST:PORT, audio:DEVICE, ni:DEVICE")
+    daq_options: dict[str, Any] = _f({}, doc="options for the real backend (calibration, channel map, "
+                                           "gRPC target, ...), checked by the backend's own config")
 
 
 # ----------------------------------------------------------------------------- [sim]
@@ -265,6 +267,10 @@ def _convert(value: Any, tp: Any, key: str, where: str, meta: Mapping[str, Any])
         if value not in choices:
             raise ProtocolError(f"{where}: {key} must be {_type_name(tp)}, got {value!r}")
         return value
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ProtocolError(f"{where}: {key} must be a table, got {type(value).__name__} {value!r}")
+        return dict(value)
     if origin is list:
         (item_tp,) = typing.get_args(tp)
         if not isinstance(value, list):
