@@ -376,6 +376,51 @@ def synthesize(
     emit(synth._jsonable(s), as_json, synth.table(s) + ("\n\n  figure: " + s["figures"][0] if s.get("figures") else ""))
 
 
+# ============================================================================ evaluate
+@app.command()
+def evaluate(
+    run: RunArg,
+    report: Annotated[bool, typer.Option("--report", help="Write the HTML report, its PNGs and a metrics CSV.")] = False,
+    model_error: Annotated[float, typer.Option("--model-error", min=-0.9, max=0.9,
+                                               help="Design on a model with k and c scaled by (1 - E), e.g. 0.2.")] = 0.0,
+    noise: Annotated[bool, typer.Option("--noise/--no-noise", help="Sensor noise in the closed-loop simulation.")] = True,
+    q: Annotated[Optional[list[float]], typer.Option("--q", help="Kalman q values to compare (repeatable).")] = None,
+    estimator_study: Annotated[bool, typer.Option("--estimator-study", help="Also run the paper's Fig. 4 estimator study.")] = False,
+    label: Annotated[str, typer.Option(help="Name of the /eval group (default from the options).")] = "",
+    set_: SetOpt = None,
+    daq: DaqOpt = None,
+    force: ForceOpt = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Closed-loop sweeps (passive, feedforward, model-based ACC, proposed ACC), metrics, report."""
+    from . import evaluation_stage as es
+
+    p = _protocol_of(run, set_)
+    opts = es.EvalOptions(model_error=model_error, noise=noise, q_values=tuple(q or ()), label=label,
+                          estimator_study=estimator_study)
+    evaluation, checks, study = es.run_evaluate(run, p, opts, daq=daq, force=force,
+                                                command="evaluate" + (f" --model-error {model_error:g}" if model_error else "")
+                                                + ("" if noise else " --no-noise"))
+    obj: dict[str, Any] = {"run": str(run), "group": f"eval/{opts.group}", "resonance_hz": evaluation.resonance_hz,
+                           "noise": evaluation.noise, "model_error": model_error,
+                           "metrics": {m.name: m.as_dict() for m in evaluation.metrics},
+                           "thresholds": [c.as_dict() for c in checks]}
+    text = es.metrics_table_text(evaluation)
+    if checks:
+        text += "\n\n" + "\n".join(f"  {'PASS' if c.passed else 'FAIL'}  {c.configuration}: {c.metric} = {c.value:.2f} "
+                                   f"({c.kind} {c.limit:.2f})" for c in checks)
+    if study is not None:
+        obj["estimator_study"] = study.as_dicts()
+        text += "\n\n" + study.table()
+    if report:
+        out = es.write_report(run, p, evaluation, checks, study, opts, run.with_name(run.stem + "_report"))
+        obj["report"] = str(out)
+        text += f"\n\nreport: {out}"
+    emit(obj, as_json, text)
+    if checks and not all(c.passed for c in checks):
+        raise typer.Exit(int(ExitStatus.ERROR))
+
+
 # ============================================================================ entry point
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status (errors as one line on stderr)."""

@@ -188,8 +188,12 @@ class Design:
 # ----------------------------------------------------------------------------- [evaluate]
 @dataclasses.dataclass(frozen=True)
 class Thresholds:
-    min_reduction_db: float | None = _f(None, unit="dB")
-    max_peak_amplification_db: float | None = _f(None, unit="dB")
+    """Optional pass/fail limits; ``evaluate`` exits non-zero when one fails."""
+
+    min_resonance_reduction_db: float | None = _f(None, unit="dB", doc="every controlled configuration")
+    max_peak_db: float | None = _f(None, unit="dB", doc="largest transmissibility over the sweep band")
+    min_rms_reduction_db: float | None = _f(None, unit="dB")
+    max_agreement_db: float | None = _f(None, lo=0.0, unit="dB", doc="measured vs predicted where coherence > 0.95")
 
 
 @dataclasses.dataclass(frozen=True)
