@@ -421,6 +421,18 @@ def evaluate(
         raise typer.Exit(int(ExitStatus.ERROR))
 
 
+# ============================================================================ target emulator
+@app.command("target-emulator", context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+             add_help_option=False)
+def target_emulator(ctx: typer.Context) -> None:
+    """The emulated real-time target on loopback (--port P [--protocol FILE] [--loss p] ...; --help for all)."""
+    from .daq.target_emulator import main as emulator_main
+
+    code = emulator_main(list(ctx.args))
+    if code:
+        raise typer.Exit(code)
+
+
 # ============================================================================ entry point
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status (errors as one line on stderr)."""

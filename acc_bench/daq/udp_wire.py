@@ -49,6 +49,7 @@ DRIVE_MAX_SAMPLES = 56
 PARAM_CHUNK_BYTES = 448
 PARAM_MAX_CHUNKS = 0xFFFF
 NO_MISSING_CHUNK = 0xFFFF  # ACK.first_missing when nothing is missing
+IO_LATENCY_UNKNOWN = 0xFF  # TLM.io_latency_samples of a target that does not declare it
 ERROR_MESSAGE_BYTES = 48
 
 DEFAULT_WATCHDOG_MS = 250
@@ -430,6 +431,8 @@ class TlmPacket:
     run_id : run active at the block's first sample (0 = none).
     overrun_count : cumulative count of missed sample deadlines since the target started.
     mode, watchdog_state, param_set_id : target state at the block's last sample.
+    io_latency_samples : the target's declared I/O latency: samples from writing a DAC value to
+        its first effect at the ADC (0..254; ``IO_LATENCY_UNKNOWN`` = 255: not declared).
     """
 
     first_index: int
@@ -440,6 +443,7 @@ class TlmPacket:
     mode: Mode = Mode.IDLE
     watchdog_state: WatchdogState = WatchdogState.OK
     param_set_id: int = 0
+    io_latency_samples: int = 0
     seq: int = 0
 
     def __post_init__(self) -> None:
@@ -451,6 +455,7 @@ class TlmPacket:
         _set(self, "mode", _enum("mode", Mode, self.mode))
         _set(self, "watchdog_state", _enum("watchdog state", WatchdogState, self.watchdog_state))
         _set(self, "param_set_id", _uint("param_set_id", self.param_set_id, _U16))
+        _set(self, "io_latency_samples", _uint("io_latency_samples", self.io_latency_samples, _U8))
 
     @property
     def n_samples(self) -> int:
@@ -595,7 +600,7 @@ def _encode_payload(packet: Packet) -> tuple[PacketType, int, int, bytes]:
         p = packet
         head = struct.pack(
             _TLM_FORMAT, p.run_id, p.overrun_count, p.n_samples, len(TLM_CHANNELS), p.mode,
-            p.watchdog_state, 0, p.param_set_id,
+            p.watchdog_state, p.io_latency_samples, p.param_set_id,
         )
         return PacketType.TLM, int(p.flags), p.first_index, head + _pad_frames(p.samples, TLM_MAX_SAMPLES)
     if isinstance(packet, StatusPacket):
@@ -670,12 +675,13 @@ def _decode_payload(ptype: PacketType, flags: int, seq: int, sample_index: int, 
             first_missing=first_missing, total_bytes=total, set_crc32=set_crc, seq=seq,
         )
     if ptype is PacketType.TLM:
-        run_id, overruns, n, n_channels, mode, wd_state, _, param_set_id = struct.unpack_from(_TLM_FORMAT, payload)
+        run_id, overruns, n, n_channels, mode, wd_state, latency, param_set_id = struct.unpack_from(_TLM_FORMAT, payload)
         _check_channels(ptype, n_channels, len(TLM_CHANNELS))
         samples = _frames_from(payload, struct.calcsize(_TLM_FORMAT), n, n_channels, TLM_MAX_SAMPLES)
         return TlmPacket(
             first_index=sample_index, samples=samples, flags=TlmFlag(flags & _TLM_FLAG_MASK), run_id=run_id,
-            overrun_count=overruns, mode=mode, watchdog_state=wd_state, param_set_id=param_set_id, seq=seq,
+            overrun_count=overruns, mode=mode, watchdog_state=wd_state, param_set_id=param_set_id,
+            io_latency_samples=latency, seq=seq,
         )
     if ptype is PacketType.STATUS:
         (ack_seq, run_id, run_start, run_stop, fs, overruns, rx_errors, drive_contiguous, drive_buffer,

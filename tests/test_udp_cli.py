@@ -1,0 +1,51 @@
+"""acc-bench identify against the emulated real-time target over UDP gives the simulated
+bench's numbers (same plant, same noise draws, float32 telemetry)."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+
+import pytest
+
+from acc_bench.cli import main
+from conftest import PAPER_PROTOCOL, ROOT
+
+
+@pytest.fixture
+def emulator():
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "acc_bench.cli", "target-emulator", "--port", "0",
+                             "--protocol", str(PAPER_PROTOCOL)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env)
+    try:
+        line = proc.stdout.readline()
+        m = re.search(r"udp://127\.0\.0\.1:(\d+)", line)
+        assert m, f"emulator did not announce its port: {line!r} {proc.stderr.read() if proc.poll() is not None else ''}"
+        port = int(m.group(1))
+        yield port
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+@pytest.mark.slow
+def test_identify_over_udp_matches_sim(emulator, tmp_path, capsys):
+    fast = ["--set", "identify.primary.n_periods=6", "--set", "identify.secondary.n_periods=6",
+            "--set", "identify.noise.duration_s=4", "--no-figures", "--json"]
+    assert main(["identify", str(PAPER_PROTOCOL), "-o", str(tmp_path / "udp.h5"),
+                 "--daq", f"udp://127.0.0.1:{emulator}", *fast]) == 0
+    udp = json.loads(capsys.readouterr().out)
+    assert main(["identify", str(PAPER_PROTOCOL), "-o", str(tmp_path / "sim.h5"), *fast]) == 0
+    sim = json.loads(capsys.readouterr().out)
+    assert udp["backend"].startswith("udp://")
+    for key, truth, tol in (("k_n_per_m", 3.74e4, 0.003), ("c_ns_per_m", 9.5, 0.03), ("ku_n_per_v", 4.5, 0.01)):
+        assert abs(udp[key]["value"] - truth) / truth < tol          # the issue's tolerances
+        # same plant and noise draws; telemetry is float32 (7 digits), far below the stderr
+        assert abs(udp[key]["value"] - sim[key]["value"]) < 0.01 * sim[key]["stderr"]
