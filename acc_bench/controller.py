@@ -76,8 +76,8 @@ class ACCController:
     Notes
     -----
     The observer's current-estimate correction is solved with the closed-form algebraic loop;
-    under saturation that solution is the unsaturated one (no anti-windup), while the
-    prediction uses the saturated output actually applied.
+    when the output saturates, the correction is redone with the saturated (known) input, and
+    the prediction uses the saturated output actually applied.
     """
 
     def __init__(
@@ -228,7 +228,17 @@ class ACCController:
         u_fb = -(self._kl0 * xh0 + self._kl1 * xh1)
         u = u_ff + u_fb
         if self.u_max_v is not None:
-            u = min(max(u, -self.u_max_v), self.u_max_v)
+            u_sat = min(max(u, -self.u_max_v), self.u_max_v)
+            if self._current and u_sat != u:
+                # the closed-form correction assumed the unsaturated output; with the coil at its
+                # limit the input is known: x_hat = x- + K (z - C x- - D_u u_obs - D_d d).
+                # (Keeping the M solution makes the observer run on A_d M (I - K C), spectral
+                # radius 1.03 for the paper's Kalman design: it diverges under saturation.)
+                u_obs_sat = u_sat - (u_ff - v_ff)
+                innov = z - self._c0 * xo0 - self._c1 * xo1 - self._du * u_obs_sat - self._dd * dh
+                xh0 = xo0 + k0 * innov
+                xh1 = xo1 + k1 * innov
+            u = u_sat
 
         # ---- prediction x-[k+1] = A_d x_hat + B_d [u_obs, d]
         u_obs = u - (u_ff - v_ff)  # feedback input: u - u_ff ; full input: u
