@@ -31,7 +31,7 @@ import dataclasses
 import math
 import typing
 from collections.abc import Mapping, Sequence
-from typing import Any, Literal
+from typing import Any, Callable, Literal
 
 import numpy as np
 
@@ -515,6 +515,7 @@ def evaluate_configurations(
     coherence_min: float = COHERENCE_MIN,
     saturation_stop_fraction: float | None = 0.5,
     n_dense: int = 600,
+    runner: Callable[[Configuration, Excitation], cl.SweepResult] | None = None,
 ) -> Evaluation:
     """Closed-loop sweep, prediction, stability and metrics of every configuration.
 
@@ -528,6 +529,8 @@ def evaluate_configurations(
     n_transient_periods : sweep periods dropped.
     method : simulation kernel.
     coherence_min : coherence threshold of the agreement metric.
+    runner : runs one configuration's sweep elsewhere (e.g. on a real-time target) and returns
+        its :class:`~acc_bench.closedloop.SweepResult`; default the simulated closed loop.
 
     Raises
     ------
@@ -544,9 +547,12 @@ def evaluate_configurations(
     dense = np.geomspace(lo, hi, int(n_dense))
     dense_pred = {}
     for c in configs:
-        sw = cl.closed_loop_sweep(config, c.controller, sweep, noise=noise, rng=rng,
-                                  n_transient_periods=n_transient_periods, method=method, label=c.name,
-                                  saturation_stop_fraction=saturation_stop_fraction)
+        if runner is not None:
+            sw = runner(c, sweep)
+        else:
+            sw = cl.closed_loop_sweep(config, c.controller, sweep, noise=noise, rng=rng,
+                                      n_transient_periods=n_transient_periods, method=method, label=c.name,
+                                      saturation_stop_fraction=saturation_stop_fraction)
         frf = sw.frf
         Tp = np.full(frf.freq_hz.shape, np.nan + 0j)
         ex = frf.excited & (frf.freq_hz > 0)

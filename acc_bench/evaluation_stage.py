@@ -115,7 +115,7 @@ def run_evaluate(path: Path, p: Protocol, opts: EvalOptions, *, daq: str | None 
     return evaluation, checks, study
 
 
-def _evaluate_on_target(url, p, cfg, configs, sweep, resonance, opts):  # pragma: no cover - needs the emulator
+def _evaluate_on_target(url, p, cfg, configs, sweep, resonance, opts):
     from . import udp_evaluate
 
     return udp_evaluate.evaluate_on_target(url, p, cfg, configs, sweep, resonance, opts)

@@ -49,3 +49,23 @@ def test_identify_over_udp_matches_sim(emulator, tmp_path, capsys):
         assert abs(udp[key]["value"] - truth) / truth < tol          # the tolerances
         # same plant and noise draws; telemetry is float32 (7 digits), far below the stderr
         assert abs(udp[key]["value"] - sim[key]["value"]) < 0.01 * sim[key]["stderr"]
+
+
+@pytest.mark.slow
+def test_evaluate_on_emulated_target_matches_sim(emulator, tmp_path, capsys):
+    run = tmp_path / "run.h5"
+    fast_id = ["--set", "identify.primary.n_periods=6", "--set", "identify.secondary.n_periods=6",
+               "--set", "identify.noise.duration_s=4", "--no-figures"]
+    assert main(["identify", str(PAPER_PROTOCOL), "-o", str(run), *fast_id]) == 0
+    assert main(["synthesize", str(run), "--no-figures"]) == 0
+    capsys.readouterr()
+    sweep = ["--set", "evaluate.sweep.period_s=2.0", "--set", "evaluate.sweep.n_periods=13",
+             "--set", "evaluate.configurations=['passive', 'proposed']", "--json"]
+    assert main(["evaluate", str(run), "--label", "target", "--daq", f"udp://127.0.0.1:{emulator}", *sweep]) == 0
+    target = json.loads(capsys.readouterr().out)["metrics"]
+    assert main(["evaluate", str(run), "--label", "sim", *sweep]) == 0
+    sim = json.loads(capsys.readouterr().out)["metrics"]
+    # the same plant and controller kernel, different noise draws: metrics agree within 0.5 dB
+    for key in ("reduction_resonance_db", "T_resonance_db", "mean_db_30_65", "mean_db_10_100"):
+        assert abs(target["proposed"][key] - sim["proposed"][key]) < 0.5, key
+    assert target["proposed"]["reduction_resonance_db"] > 30
