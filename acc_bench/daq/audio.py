@@ -852,9 +852,14 @@ def open_backend(address: str, *, fs_hz: float, **config: Any) -> AudioBackend:
     unknown = sorted(set(config) - known)
     if unknown:
         raise ProtocolError(f"unknown audio backend option(s) {unknown}; known: {sorted(known)}")
+    required = ("sensitivity_v_per_ms2", "input_full_scale_v", "output_full_scale_v")
+    missing = [k for k in required if k not in config]
+    if missing:
+        raise ProtocolError("audio backend needs its calibration: set " + ", ".join(f"bench.daq_options.{k}" for k in missing)
+                            + " in the protocol (see docs/hardware_audio.md)")
     try:
         cfg = AudioConfig(fs_hz=fs_hz, **config)
-    except TypeError as exc:  # a required calibration value is missing
+    except TypeError as exc:
         raise ProtocolError(f"audio backend configuration: {exc}") from exc
     sd = _sd()
     return AudioBackend(_resolve_device(sd, address, cfg), cfg)
