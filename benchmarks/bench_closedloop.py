@@ -10,10 +10,8 @@ Rows (samples per second, best of 3):
 * fast, linear, with noise: the same with the sensor noise drawn (numpy) per run;
 * fast, compiled passes only: the two compiled passes (the bench's response to the shaker,
   then the loop with the coil-driven payload states) without the Python set-up and allocations;
-* fast, saturated: the coil limited to 0.1 V, clipped in about half the samples.  This run uses
-  the ``feedthrough="previous"`` design: with the default ``"current"`` feed-through the
-  controller's observer diverges while clipped (see the closedloop tests), which the divergence
-  check would stop;
+* fast, saturated: the same design with the coil limited to 0.1 V, clipped in a large part of
+  the samples (the observer's correction is then redone with the saturated input);
 * reference: :meth:`ACCController.step` in Python (fewer samples);
 * forced_response: ``control.forced_response`` of ``control.ss(A, B, C, D, dt)`` built from
   :func:`acc_bench.closedloop.closed_loop_ss` (inputs shaker volts and the two noises, outputs
@@ -77,8 +75,7 @@ def bench(n: int = 2_000_000) -> list[tuple[str, int, float]]:
 
     rows.append(("fast, linear (compiled passes only)", n, best_of(compiled_only)))
 
-    d_prev = design_from_plant(plant, fs_hz=FS, R=PAPER_R, q=1e-3, feedthrough="previous")
-    ctl_sat = ACCController(d_prev, observer="kalman", mode="acc", u_max_v=0.1)
+    ctl_sat = ACCController(ctl.design, observer="kalman", mode="acc", u_max_v=0.1)
     rec = cl.simulate(cfg, ctl_sat, v, noise=False, saturation_stop_fraction=None)
     frac = rec.n_saturated / n
     rows.append((f"fast, saturated {100 * frac:.0f} % (simulate)", n,
