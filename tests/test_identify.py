@@ -222,3 +222,26 @@ def test_existing_run_needs_force(paper_run, tmp_path, capsys, paper_protocol):
     code, _, err = run_cli(capsys, "fit", run)
     assert "exists; use --force" in _one_line_error(code, err)
     assert run.read_bytes() == before
+
+
+def test_sweep_command_writes_drive_files(tmp_path, capsys, paper_protocol):
+    import csv
+
+    stem = tmp_path / "sweep"
+    code, stdout, err = run_cli(capsys, "sweep", paper_protocol, "-o", stem, "--json")
+    assert code == 0, err
+    s = json.loads(stdout)
+    assert s["kind"] == "log_sweep" and s["period_samples"] == 20000 and s["n_periods"] == 9
+    assert s["peak_v"] == pytest.approx(1.0, abs=1e-3)
+    with h5py.File(stem.with_suffix(".h5")) as f:
+        d = f["drive"]
+        assert d.attrs["units"] == "V" and d.attrs["fs_hz"] == 5000.0 and d.shape == (9 * 20000,)
+        assert f["inst_freq_hz"].attrs["units"] == "Hz"
+        drive = d[()]
+    with stem.with_suffix(".csv").open() as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["time_s", "drive_v"] and len(rows) == 9 * 20000 + 1
+    assert float(rows[1234][1]) == pytest.approx(drive[1233], abs=1e-8)
+    assert stem.with_suffix(".png").stat().st_size > 10_000
+    code, stdout, err = run_cli(capsys, "sweep", paper_protocol, "-o", tmp_path / "ms", "--channel", "secondary", "--json")
+    assert code == 0 and json.loads(stdout)["kind"] == "random_multisine"
