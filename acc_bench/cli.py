@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import enum
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Annotated, Any, Optional
@@ -17,6 +16,7 @@ from typing import Annotated, Any, Optional
 import typer
 
 from .errors import AbortedError, AccBenchError, ExitStatus
+from .jsonable import plain as _jsonable
 
 app = typer.Typer(
     name="acc-bench",
@@ -40,24 +40,6 @@ DaqOpt = Annotated[
 ]
 ProtocolArg = Annotated[Path, typer.Argument(exists=True, dir_okay=False, help="Protocol TOML file.")]
 RunArg = Annotated[Path, typer.Argument(help="Run file (HDF5).")]
-
-
-def _jsonable(obj: Any) -> Any:
-    import numpy as np
-
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
 
 
 def emit(obj: dict[str, Any], as_json: bool, text: str) -> None:
@@ -373,7 +355,7 @@ def synthesize(
         path = fig_dir / "design_bode.png"
         fig.savefig(path, dpi=110)
         s["figures"] = [str(path)]
-    emit(synth._jsonable(s), as_json, synth.table(s) + ("\n\n  figure: " + s["figures"][0] if s.get("figures") else ""))
+    emit(s, as_json, synth.table(s) + ("\n\n  figure: " + s["figures"][0] if s.get("figures") else ""))
 
 
 # ============================================================================ evaluate

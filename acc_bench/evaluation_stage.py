@@ -19,7 +19,8 @@ import numpy as np
 from . import evaluate as ev_mod
 from . import runfile as rf
 from .errors import DataError, RunFileError
-from .identify import _plain, build_excitation, sim_config
+from .identify import build_excitation, sim_config
+from .jsonable import plain as _plain
 from .protocol import Protocol
 from .synthesize import design_kwargs, read_design
 from .synthesize import summary as design_summary

@@ -1055,7 +1055,6 @@ def fit_secondary(
     _check_context(ctx, need_fs=True)
     data = _data_from_args(freq_hz, H, sigma, {"coherence": coherence, "excited": excited, "flagged": flagged, "mask": mask}, "secondary FRF")
     ln = _select("secondary", data, band_hz=band, coherence_min=coherence_min, sigma_floor_rel=sigma_floor_rel)
-    free = (2,)
     _need_lines([ln], 1)
     scale = bool(scale_by_chi2 or not ln.sigma_known)
     k, c = float(k_n_per_m), float(c_ns_per_m)

@@ -34,6 +34,7 @@ import numpy as np
 from . import frf as frf_mod
 from . import runfile as rf
 from . import signals
+from .jsonable import plain as _plain
 from .errors import AbortedError, DataError
 from .protocol import Excitation as ExcitationCfg
 from .protocol import LoadedProtocol, Protocol
@@ -150,22 +151,6 @@ def write_recording(f, label: str, rec, *, attrs: dict[str, Any]) -> str:
         "fs_hz": rec.fs_hz, "status": rec.status, "n_samples": rec.n_samples, "start_index": rec.start_index,
         "meta": json.dumps(_plain(rec.meta)), **attrs})
     return name
-
-
-def _plain(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _plain(obj.item())
-    if isinstance(obj, complex):
-        return [obj.real, obj.imag]
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    return obj
 
 
 @dataclasses.dataclass(frozen=True)
@@ -438,8 +423,6 @@ def new_run(lp: LoadedProtocol, out: Path, *, backend_url: str, caps, truth: dic
                          ("payload_acc", "input: payload accelerometer", INPUT_UNITS),
                          ("shaker", "output: shaker drive", "V"), ("coil", "output: voice-coil driver", "V"))],
                      force=force)
-    import h5py  # noqa: F401  (runfile owns h5py; attrs via a transaction)
-
     with rf.transaction(path) as f:
         f.attrs["io_latency_samples"] = int(caps.io_latency_samples)
         f.attrs["capabilities"] = json.dumps(_plain(dataclasses.asdict(caps)))

@@ -17,6 +17,7 @@ import numpy as np
 from . import runfile as rf
 from . import synthesis as syn
 from .errors import DesignError, RunFileError
+from .jsonable import plain as _jsonable
 from .plant import Plant
 from .protocol import Design as DesignCfg
 
@@ -115,22 +116,6 @@ def read_design(path: Path) -> syn.Design:
         raise RunFileError(f"{path}: has no /{DESIGN_GROUP}; run `acc-bench synthesize` first")
     arrays = rf.read_tree(path, DESIGN_GROUP)
     return syn.Design.from_arrays(arrays)
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
-    if isinstance(obj, complex):
-        return [obj.real, obj.imag]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def table(s: dict[str, Any]) -> str:

@@ -265,7 +265,7 @@ def test_data_is_plant_consistent(backend):
 
     # 2) against the frequency response of the ZOH model (computed here from the state space,
     # the fake runs lfilter in time): only the decayed transient (~1e-4) is left; measured ~1e-6
-    m, k, c, ku = PLANT.m_kg, PLANT.k_n_per_m, PLANT.c_ns_per_m, PLANT.ku_n_per_v
+    m, ku = PLANT.m_kg, PLANT.ku_n_per_v
     Ad, Bd = zoh(PLANT.A, np.array([[0.0, 0.0], [-1.0, ku / m]]), 1 / FS_HZ)
     H = discrete_freq_response(Ad, Bd, PLANT.C, np.array([[0.0, ku / m]]), [30.0, 47.0], FS_HZ)
     assert ratio_aa == pytest.approx(abs(H[0, 0, 0]), rel=2e-4)
