@@ -137,10 +137,11 @@ def configurations(
 
 
 def scaled_model(model: Plant, model_error: float) -> Plant:
-    """The model with k and c scaled by ``1 - model_error`` (the paper's 1, 10, 20 % cases)."""
+    """The model with k and c scaled by ``1 - model_error`` (the paper's 1, 10, 20 % cases are
+    0.01, 0.1, 0.2; a negative error is a model stiffer and more damped than the bench)."""
     e = float(model_error)
-    if not (math.isfinite(e) and 0.0 <= e < 1.0):
-        raise DataError(f"model_error must be in [0, 1), got {model_error!r}")
+    if not (math.isfinite(e) and -1.0 < e < 1.0):
+        raise DataError(f"model_error must be in (-1, 1), got {model_error!r}")
     return model.scaled(k_factor=1.0 - e, c_factor=1.0 - e)
 
 

@@ -238,7 +238,8 @@ def estimate_frf(path: Path, p: Protocol, channel: str, *, estimator: str | None
     for name, arr in (("payload_acc", y), ("base_acc" if channel == "primary" else "drive_coil", x)):
         _finite(name, arr, group)
     est = estimator or p.identify.frf.estimator
-    band = tuple(p.identify.fit.band_hz)
+    # the lines the drive excited (the fit picks its own band from them)
+    band = tuple(meta.get("band_hz") or p.identify.fit.band_hz)
     if est == "periodic":
         if period is None:
             raise DataError(f"{group}: the periodic estimator needs a periodic excitation, got {meta.get('kind')!r}")
