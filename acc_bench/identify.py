@@ -184,10 +184,22 @@ def acquire(backend, path: Path, label: str, drive: dict[str, np.ndarray], *, at
     with rf.transaction(path, command=f"{command} [{label}: {rec.status}]") as f:
         write_recording(f, label, rec, attrs=attrs)
     if rec.status != "complete":
-        reason = next((e["detail"] for e in rec.events if e["kind"] in ("abort", "watchdog", "gap")), "aborted")
+        reason = abort_reason(rec)
         raise AbortedError(f"{label} acquisition aborted after {rec.n_samples} samples ({reason}); "
                            f"partial data kept in {path}")
     return rec
+
+
+def abort_reason(rec) -> str:
+    """Why a recording stopped: the safety layer's reason, else its abort event, else a watchdog
+    trip, else the first gap."""
+    if rec.meta.get("abort_reason"):
+        return str(rec.meta["abort_reason"])
+    for kind in ("abort", "watchdog", "gap"):
+        for e in rec.events:
+            if e["kind"] == kind:
+                return e["detail"]
+    return "aborted"
 
 
 # ----------------------------------------------------------------------------- analysis

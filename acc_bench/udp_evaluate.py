@@ -13,11 +13,12 @@ import numpy as np
 from . import closedloop as cl
 from . import evaluate as ev_mod
 from .errors import AbortedError
+from .identify import abort_reason
 
 
 def _record_from(rec, label: str, n_saturated_limit: float) -> cl.ClosedLoopRecord:
     if rec.status != "complete":
-        reason = next((e["detail"] for e in rec.events if e["kind"] in ("abort", "watchdog", "gap")), "aborted")
+        reason = abort_reason(rec)
         raise AbortedError(f"{label}: closed-loop sweep on the target aborted after {rec.n_samples} samples ({reason})")
     nan = np.full(rec.n_samples, np.nan)
     coil = np.asarray(rec.drive["coil"], dtype=float)
