@@ -316,15 +316,31 @@ def _coil_states(model) -> list[int]:
 # =============================================================================== the compiled kernel
 _nb_adc = None
 _nb_post = None
+_nb_filter = None
 
 
 def _define_helpers() -> None:
-    """The kernel's two compiled helpers, as module globals (a closure over compiled functions
+    """The kernel's compiled helpers, as module globals (a closure over compiled functions
     would defeat numba's on-disk cache; globals and integer constants do not)."""
-    global _nb_adc, _nb_post
+    global _nb_adc, _nb_post, _nb_filter
     if _nb_adc is not None:
         return
     import numba
+
+    @numba.njit(cache=True, nogil=True, inline="always")
+    def filt(Af, Bf, Cf, Df, x, xn, v, nf):  # pragma: no cover - compiled
+        # out = C x + D v ;  x = A x + B v  (the feedforward and d_hat filters share A, B)
+        out = Df * v
+        for i in range(nf):
+            out += Cf[i] * x[i]
+        for i in range(nf):
+            acc = 0.0
+            for j in range(nf):
+                acc += Af[i, j] * x[j]
+            xn[i] = acc + Bf[i] * v
+        for i in range(nf):
+            x[i] = xn[i]
+        return out
 
     @numba.njit(cache=True, nogil=True, inline="always")
     def adc(x, rng_, lsb, half):  # pragma: no cover - compiled
@@ -365,7 +381,7 @@ def _define_helpers() -> None:
             u = u_sat
         return u, xh0, xh1
 
-    _nb_adc, _nb_post = adc, post
+    _nb_adc, _nb_post, _nb_filter = adc, post, filt
 
 
 _fast_kernels: dict[tuple[int, int], object] = {}
@@ -526,16 +542,7 @@ def _get_fast_kernel(n_plant: int, n_ff: int):
                     else:
                         a_f = ab
                     # u_ff = C_f x_f + D_f a_f ;  x_f = A_f x_f + B_f a_f
-                    u_ff = Df * a_f
-                    for i in range(nf):
-                        u_ff += Cf[i] * xf[i]
-                    for i in range(nf):
-                        acc = 0.0
-                        for j in range(nf):
-                            acc += Af[i, j] * xf[j]
-                        xfn[i] = acc + Bf[i] * a_f
-                    for i in range(nf):
-                        xf[i] = xfn[i]
+                    u_ff = _nb_filter(Af, Bf, Cf, Df, xf, xfn, a_f, nf)
                 if not use_fb:
                     u = u_ff
                     if umax < np.inf:
@@ -543,16 +550,7 @@ def _get_fast_kernel(n_plant: int, n_ff: int):
                 else:
                     if use_dhat:
                         # d_hat = C_h x_d + D_h a_b ;  x_d = A_f x_d + B_f a_b
-                        dh = Dh * ab
-                        for i in range(nf):
-                            dh += Ch[i] * xd[i]
-                        for i in range(nf):
-                            acc = 0.0
-                            for j in range(nf):
-                                acc += Af[i, j] * xd[j]
-                            xdn[i] = acc + Bf[i] * ab
-                        for i in range(nf):
-                            xd[i] = xdn[i]
+                        dh = _nb_filter(Af, Bf, Ch, Dh, xd, xdn, ab, nf)
                     if full:
                         v_ff = u_ff
                     u, xh0, xh1 = _nb_post(c0, c1, du, dd, kl0, kl1, umax, g0, g1, m00, m01, m10, m11, mk0, mk1, cur,
