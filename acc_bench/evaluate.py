@@ -39,7 +39,7 @@ from . import closedloop as cl
 from .controller import ACCController, KalmanForm
 from .daq.sim import SimBench, SimConfig
 from .errors import DataError, DesignError
-from .frf import FRF
+from .frf import FRF, db
 from .lti import simulate_lti
 from .plant import Plant
 from .signals import Excitation
@@ -243,11 +243,6 @@ class ConfigurationMetrics:
         return dataclasses.asdict(self)
 
 
-def _db(x: np.ndarray) -> np.ndarray:
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return 20.0 * np.log10(np.abs(x))
-
-
 def _band_mask(f: np.ndarray, band: tuple[float, float], usable: np.ndarray) -> np.ndarray:
     return usable & (f >= band[0]) & (f <= band[1])
 
@@ -316,7 +311,7 @@ def compute_metrics(
     for d in data:
         T = np.asarray(d.T, dtype=complex)
         usable = usable_lines(d)
-        tdb = _db(T)
+        tdb = db(T)
         b10 = _band_mask(f0, band_10_100_hz, usable)
         b30 = _band_mask(f0, band_30_65_hz, usable)
         if b10.any():
@@ -332,7 +327,7 @@ def compute_metrics(
                 sel &= np.asarray(d.coherence) > coherence_min
             n_agree = int(np.count_nonzero(sel))
             if n_agree:
-                agree = float(np.max(np.abs(tdb[sel] - _db(Tp[sel]))))
+                agree = float(np.max(np.abs(tdb[sel] - db(Tp[sel]))))
                 if d.sigma is not None:
                     with np.errstate(divide="ignore", invalid="ignore"):
                         zs = np.abs(T[sel] - Tp[sel]) / np.asarray(d.sigma, dtype=float)[sel]
@@ -351,7 +346,7 @@ def compute_metrics(
     p_rms = next((d.rms_payload_mps2 for d in data if d.name == p_name), math.nan)
     p_rms_true = next((d.rms_payload_true_mps2 for d in data if d.name == p_name), math.nan)
 
-    def rms_db(ref_rms: float, rms: float) -> float:
+    def rmsdb(ref_rms: float, rms: float) -> float:
         ok = math.isfinite(ref_rms) and math.isfinite(rms) and rms > 0 and ref_rms > 0
         return 20.0 * math.log10(ref_rms / rms) if ok else math.nan
 
@@ -373,8 +368,8 @@ def compute_metrics(
             improvement_10_100_vs_feedforward_db=diff(ff_name, "m10"),
             improvement_10_100_vs_model_based_db=diff(mb_name, "m10"),
             rms_payload_mps2=float(d.rms_payload_mps2),
-            rms_reduction_db=rms_db(p_rms, d.rms_payload_mps2),
-            rms_reduction_true_db=rms_db(p_rms_true, d.rms_payload_true_mps2),
+            rms_reduction_db=rmsdb(p_rms, d.rms_payload_mps2),
+            rms_reduction_true_db=rmsdb(p_rms_true, d.rms_payload_true_mps2),
             peak_db=b["peak_db"], peak_hz=b["peak_hz"],
             gain_margin_db=mg.gain_margin_db if mg else math.inf, gm_freq_hz=mg.gm_freq_hz if mg else math.nan,
             phase_margin_deg=mg.phase_margin_deg if mg else math.inf, pm_freq_hz=mg.pm_freq_hz if mg else math.nan,

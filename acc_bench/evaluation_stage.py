@@ -162,17 +162,6 @@ def read_evaluation(path: Path, group: str) -> dict[str, Any]:
     return out
 
 
-def display_name(name: str) -> str:
-    """A configuration's name for people: "model_based" -> "model-based ACC (Luenberger)"."""
-    fixed = {"passive": "passive", "feedforward": "feedforward only",
-             "model_based": "model-based ACC (Luenberger)", "proposed": "proposed ACC (Kalman)"}
-    if name in fixed:
-        return fixed[name]
-    if name.startswith("proposed_q"):
-        return f"proposed ACC (Kalman, q = {name[len('proposed_q'):]})"
-    return name
-
-
 def metrics_rows(evaluation) -> list[dict[str, Any]]:
     return [_plain(m.as_dict()) for m in evaluation.metrics]
 
@@ -212,6 +201,7 @@ def write_report(path: Path, p: Protocol, evaluation, checks, study, opts: EvalO
     from . import identify as ident
     from . import report as R
     from .plots import evaluate as plots_eval
+    from .plots.evaluate import configuration_label
     from .plots import synthesis as plots_syn
     from .synthesis import design_response
 
@@ -315,7 +305,7 @@ def write_report(path: Path, p: Protocol, evaluation, checks, study, opts: EvalO
     fig.savefig(fme, dpi=110)
     mrows = []
     for m in evaluation.metrics:
-        mrows.append([display_name(m.name), R.fmt(m.T_resonance_db, ".1f"), R.fmt(m.reduction_resonance_db, ".1f"),
+        mrows.append([configuration_label(m.name), R.fmt(m.T_resonance_db, ".1f"), R.fmt(m.reduction_resonance_db, ".1f"),
                       R.fmt(m.mean_db_30_65, ".1f"), R.fmt(m.mean_db_10_100, ".1f"), R.fmt(m.rms_reduction_db, ".1f"),
                       f"{R.fmt(m.peak_db, '.1f')} @ {R.fmt(m.peak_hz, '.1f')}", R.fmt(m.gain_margin_db, ".1f"),
                       R.fmt(m.phase_margin_deg, ".1f"), R.fmt(m.agreement_max_db, ".2f")])
@@ -332,7 +322,7 @@ def write_report(path: Path, p: Protocol, evaluation, checks, study, opts: EvalO
     ]
     if checks:
         blocks.append(R.Table(["configuration", "metric", "value", "threshold", "result"],
-                              [[display_name(c.configuration), c.metric, R.fmt(c.value, ".2f"), f"{c.kind} {R.fmt(c.limit, '.2f')}",
+                              [[configuration_label(c.configuration), c.metric, R.fmt(c.value, ".2f"), f"{c.kind} {R.fmt(c.limit, '.2f')}",
                                 "pass" if c.passed else "fail"]
                                for c in checks], caption="Pass/fail thresholds from the protocol."))
     sections.append(R.Section("Closed-loop transmissibility", blocks=blocks))

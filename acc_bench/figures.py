@@ -53,6 +53,7 @@ from . import identify
 from . import protocol as protocol_mod
 from . import runfile as rf
 from .daq.sim import SimBench, SimConfig
+from .frf import db
 from .errors import AccBenchError, DataError, DesignError, UnstableError
 from .fit import FitResult, model_band
 from .frf import FRF
@@ -361,11 +362,6 @@ class PaperResults:
 
 
 # =============================================================================== helpers
-def _db(x: np.ndarray) -> np.ndarray:
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return 20.0 * np.log10(np.abs(x))
-
-
 def _sweep(period_s: float, n_periods: int, fs_hz: float) -> Excitation:
     """The periodic 10-100 Hz log sweep of 1 V on the shaker (the paper's band)."""
     return log_sweep(10.0, 100.0, fs_hz=fs_hz, amplitude_v=1.0, duration_s=period_s, fade_s=0.05, n_periods=n_periods)
@@ -395,9 +391,9 @@ def _lines(case: ev.UncertaintyCase, name: str, band: tuple[float, float] = (10.
     return np.isfinite(case.T_predicted[name]) & (f >= band[0]) & (f <= band[1])
 
 
-def _band_mean_db(case: ev.UncertaintyCase, name: str, band: tuple[float, float]) -> float:
+def _band_meandb(case: ev.UncertaintyCase, name: str, band: tuple[float, float]) -> float:
     sel = _lines(case, name, band)
-    return float(np.mean(_db(case.T[name][sel])))
+    return float(np.mean(db(case.T[name][sel])))
 
 
 def noise_driven_rms(config: SimConfig, controller: Any) -> float:
@@ -471,7 +467,7 @@ def identification_figure(run_path: Path, *, band_hz: tuple[float, float],
         sel &= frf.coherence >= EXCESS_COHERENCE_MIN
         if not sel.any():
             return math.nan, math.nan
-        ex = _db(frf.H[sel]) - _db(model_response(fit, frf.freq_hz[sel], channel=channel))  # type: ignore[arg-type]
+        ex = db(frf.H[sel]) - db(model_response(fit, frf.freq_hz[sel], channel=channel))  # type: ignore[arg-type]
         i = int(np.argmax(ex))
         return float(ex[i]), float(frf.freq_hz[sel][i])
 
@@ -631,14 +627,14 @@ def analytic_checks(config: SimConfig, design: Design, *, design_options: dict) 
         "ff_residual_td": float(abs(T(ff_td, fres)[0] / Tp)),
         "ff_residual_no_td": float(abs(T(ff_no, fres)[0] / Tp)),
         "wi_lead_deg": float(math.degrees(2 * n_wi * math.atan(alpha / (2 * math.pi * fres[0])))),
-        "hf_ff_db": float(np.mean(_db(T(ff_td, fhf)))),
-        "lf_prop_db": float(np.mean(_db(T(prop, flf)))),
-        "lf_mb_db": float(np.mean(_db(T(mb, flf)))),
-        "lf_mb_full_db": float(np.mean(_db(T(mb_full, flf)))),
-        "hf_mb_db": float(np.mean(_db(T(mb, fhf)))),
-        "hf_mb_full_db": float(np.mean(_db(T(mb_full, fhf)))),
-        "res_mb_db": float(_db(T(mb, fres))[0]),
-        "res_mb_full_db": float(_db(T(mb_full, fres))[0]),
+        "hf_ff_db": float(np.mean(db(T(ff_td, fhf)))),
+        "lf_prop_db": float(np.mean(db(T(prop, flf)))),
+        "lf_mb_db": float(np.mean(db(T(mb, flf)))),
+        "lf_mb_full_db": float(np.mean(db(T(mb_full, flf)))),
+        "hf_mb_db": float(np.mean(db(T(mb, fhf)))),
+        "hf_mb_full_db": float(np.mean(db(T(mb_full, fhf)))),
+        "res_mb_db": float(db(T(mb, fres))[0]),
+        "res_mb_full_db": float(db(T(mb_full, fres))[0]),
     }
 
 
@@ -834,7 +830,7 @@ def reproduction_rows(r: PaperResults) -> tuple[ReproRow, ...]:
         f"{on_p / PAPER['alpha_hz']:.1f} alpha/2pi; the passive isolator does at {f3.onset_hz['passive']:.1f} Hz.",
         False, ".3g")
     i_res = int(np.argmin(np.abs(f3.wide_freq_hz - PAPER_PLANT.fn_hz)))
-    t_res_p, t_res_q = (float(_db(f3.wide_T[k][i_res])) for k in (lab_p, lab_q))
+    t_res_p, t_res_q = (float(db(f3.wide_T[k][i_res])) for k in (lab_p, lab_q))
     an = r.analytic
     add("ff_alpha", "Sec. 3.1, 4.1", "the cut-off alpha sets where feedforward isolation starts (onset ~ alpha)",
         "onset proportional to alpha (ratio 4 for alpha 2 Hz vs 0.5 Hz)", 4.0, on_p / on_q, "ratio",
@@ -858,7 +854,7 @@ def reproduction_rows(r: PaperResults) -> tuple[ReproRow, ...]:
     for e in (0.0, 0.2):
         on, off = s3.case(e, True), s3.case(e, False)
         sel = _lines(on, "feedforward") & _lines(off, "feedforward")
-        dd = _db(on.T["feedforward"][sel]) - _db(off.T["feedforward"][sel])
+        dd = db(on.T["feedforward"][sel]) - db(off.T["feedforward"][sel])
         d_noise[e], scatter[e] = float(np.mean(dd)), float(np.sqrt(np.mean(dd**2)))
     n_avg = r.settings.sweep_periods - 1
     rms_ff = r.fig11.noise_rms_mps2.get("feedforward", math.nan)
@@ -874,7 +870,7 @@ def reproduction_rows(r: PaperResults) -> tuple[ReproRow, ...]:
         "were computed.", True, ".3g")
     c20 = s3.case(0.2, True)
     sel = _lines(c20, "feedforward") & _lines(c20, "passive")
-    gain20 = _db(c20.T["passive"][sel]) - _db(c20.T["feedforward"][sel])
+    gain20 = db(c20.T["passive"][sel]) - db(c20.T["feedforward"][sel])
     add("ff_20_wideband", "Sec. 4.1, Fig. 3b", "even at 20 % error feedforward isolates over a wide band",
         "wide-band isolation", math.nan, float(np.mean(gain20)), "dB", bool(np.mean(gain20) > 3 and np.mean(gain20 > 0) > 0.9),
         "mean passive - feedforward over 10-100 Hz > 3 dB and feedforward below passive on > 90 % of lines (noise on)",
@@ -964,7 +960,7 @@ def reproduction_rows(r: PaperResults) -> tuple[ReproRow, ...]:
            f"-30 dB and two identical loops (q = 1e-3 and 1e-6, row acc_q) differ there by {dq_noise:.1f} dB from the "
            f"noise alone, more than the {diffs[(worst_case[0], False)]:+.1f} dB the noise-free case shows."),
         True, ".3g")
-    hf = _band_mean_db(c0, "model_based", (65.0, 100.0)) - _band_mean_db(c0, "feedforward", (65.0, 100.0))
+    hf = _band_meandb(c0, "model_based", (65.0, 100.0)) - _band_meandb(c0, "feedforward", (65.0, 100.0))
     add("acc_mb_hf", "Sec. 4.3, Fig. 6a", "the model-based ACC is worse than feedforward alone at high frequencies",
         "worse", math.nan, hf, "dB", hf > 0, "model-based - feedforward mean |T| over 65-100 Hz > 0 (matched, no noise)",
         f"the paper's explanation holds here: the Luenberger observer told only the feedback command (the paper's "
@@ -1011,7 +1007,7 @@ def reproduction_rows(r: PaperResults) -> tuple[ReproRow, ...]:
     res_ff = e11.result("feedforward")
     fr = res_ff.sweep.frf
     sel = fr.excited & (fr.freq_hz >= 10) & (fr.freq_hz <= 100)
-    below = float(100 * np.mean(_db(fr.H[sel]) < 0))
+    below = float(100 * np.mean(db(fr.H[sel]) < 0))
     add("exp_ff_full_range", "Sec. 5.4, Fig. 11", "feedforward isolates over the full frequency range",
         "a certain isolation over the full range", math.nan, below, "% of lines below 0 dB", below >= 95.0,
         "|T_ff| < 0 dB on >= 95 % of the 10-100 Hz lines",
@@ -1025,7 +1021,7 @@ def reproduction_rows(r: PaperResults) -> tuple[ReproRow, ...]:
         "that residual passes through G_aa, which peaks there.", True, ".3g")
     r30 = e11.result("model_based").sweep.frf
     sel30 = r30.excited & (r30.freq_hz >= 10) & (r30.freq_hz <= 30)
-    d30 = float(np.mean(np.abs(_db(e11.result("proposed").sweep.frf.H[sel30]) - _db(r30.H[sel30]))))
+    d30 = float(np.mean(np.abs(db(e11.result("proposed").sweep.frf.H[sel30]) - db(r30.H[sel30]))))
     add("exp_same_below_30", "Sec. 5.4, Fig. 11", "model-based and proposed ACC basically the same below 30 Hz",
         "basically the same", math.nan, d30, "dB", d30 < 2.0, "mean |difference| over 10-30 Hz < 2 dB (measured)",
         f"noise-free prediction, matched model, 10-30 Hz mean |T|: proposed {an['lf_prop_db']:.1f} dB, model-based "

@@ -619,3 +619,9 @@ def confidence_radius(frf: FRF, *, level: float = 0.95) -> np.ndarray:
     else:
         q = 0.5 * nu * ((1.0 - level) ** (-2.0 / nu) - 1.0)
     return frf.sigma * math.sqrt(q)
+
+
+def db(H: np.ndarray) -> np.ndarray:
+    """``20 log10 |H|`` in dB, -inf where ``H`` is 0 and NaN where it is NaN (no warnings)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return 20.0 * np.log10(np.abs(H))

@@ -11,6 +11,9 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+from ..frf import db
+from ._figures import figure_grid
+
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
@@ -24,36 +27,27 @@ _LABELS = {"passive": "passive", "feedforward": "feedforward only", "model_based
            "proposed": "proposed ACC (Kalman)"}
 
 
-def _figure(nrows: int, ncols: int, figsize: tuple[float, float], **kw) -> tuple["Figure", np.ndarray]:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=figsize, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig, fig.subplots(nrows, ncols, squeeze=False, **kw)
-
-
-def _db(x: np.ndarray) -> np.ndarray:
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return 20.0 * np.log10(np.abs(x))
+def configuration_label(name: str) -> str:
+    """A configuration's name for people: "model_based" -> "model-based ACC (Luenberger)",
+    "proposed_q1e-03" -> "proposed ACC (Kalman, q = 1e-03)"."""
+    if name in _LABELS:
+        return _LABELS[name]
+    if name.startswith("proposed_q"):
+        return f"proposed ACC (Kalman, q = {name[len('proposed_q'):]})"
+    return name
 
 
 def _style(names: Sequence[str], kinds: Sequence[str]) -> dict[str, tuple[str, str]]:
     """name -> (colour, legend label)."""
     out = {}
     i_prop = 0
-    n_prop = sum(k == "proposed" for k in kinds)
     for name, kind in zip(names, kinds):
         if kind == "proposed":
             colour = _PROPOSED_SHADES[i_prop % len(_PROPOSED_SHADES)]
             i_prop += 1
-            if n_prop > 1 and "_q" in name:
-                label = f"proposed ACC (Kalman, q = {name.split('_q', 1)[1]})"
-            else:
-                label = _LABELS[kind]
         else:
-            colour, label = _COLOURS.get(kind, "k"), _LABELS.get(kind, name)
-        out[name] = (colour, label)
+            colour = _COLOURS.get(kind, "k")
+        out[name] = (colour, configuration_label(name))
     return out
 
 
@@ -79,7 +73,7 @@ def plot_transmissibility(
     """
     n_ax = 2 if show_coherence else 1
     if ax is None:
-        fig, axs = _figure(n_ax, 1, (8.5, 6.5 if show_coherence else 4.8), sharex=True,
+        fig, axs = figure_grid(n_ax, 1, (8.5, 6.5 if show_coherence else 4.8), sharex=True,
                            **({"height_ratios": [3, 1]} if show_coherence else {}))
         axes = list(axs[:, 0])
     else:
@@ -94,9 +88,9 @@ def plot_transmissibility(
         colour, label = style[r.name]
         frf = r.sweep.frf
         use = frf.excited & (frf.freq_hz > 0)
-        ax_m.plot(frf.freq_hz[use], _db(frf.H[use]), "-", color=colour, lw=1.2, label=label)
+        ax_m.plot(frf.freq_hz[use], db(frf.H[use]), "-", color=colour, lw=1.2, label=label)
         if show_predicted and r.name in evaluation.dense_predicted:
-            ax_m.plot(evaluation.dense_freq_hz, _db(evaluation.dense_predicted[r.name]), "--", color=colour, lw=1.0,
+            ax_m.plot(evaluation.dense_freq_hz, db(evaluation.dense_predicted[r.name]), "--", color=colour, lw=1.0,
                       alpha=0.9)
         if show_coherence:
             axes[1].plot(frf.freq_hz[use], frf.coherence[use], "-", color=colour, lw=0.9)
@@ -130,7 +124,7 @@ def plot_metrics(evaluation: "Evaluation", *, title: str | None = None, ax: Sequ
     ax : two Axes, or None for a new figure.
     """
     if ax is None:
-        fig, axs = _figure(1, 2, (9.0, 3.8))
+        fig, axs = figure_grid(1, 2, (9.0, 3.8))
         axes = list(axs[0])
     else:
         axes = list(ax)
@@ -170,7 +164,7 @@ def plot_uncertainty(study: "UncertaintyStudy", *, title: str | None = None, ax:
     errors = list(dict.fromkeys(c.model_error for c in study.cases))
     noises = list(dict.fromkeys(c.noise for c in study.cases))
     if ax is None:
-        fig, axs = _figure(len(errors), len(noises), (4.6 * len(noises), 3.4 * len(errors)), sharex=True, sharey=True)
+        fig, axs = figure_grid(len(errors), len(noises), (4.6 * len(noises), 3.4 * len(errors)), sharex=True, sharey=True)
     else:
         axs = np.asarray(ax, dtype=object).reshape(len(errors), len(noises))
         fig = axs[0, 0].figure
@@ -183,7 +177,7 @@ def plot_uncertainty(study: "UncertaintyStudy", *, title: str | None = None, ax:
             colour, label = style[name]
             T = c.T[name]
             use = np.isfinite(c.T_predicted[name]) & (f > 0)
-            a.plot(f[use], _db(T[use]), color=colour, lw=1.0, label=label)
+            a.plot(f[use], db(T[use]), color=colour, lw=1.0, label=label)
         a.set_xscale("log")
         a.grid(True, which="both", alpha=0.3)
         a.set_title(f"{'matched model' if c.model_error == 0 else f'{100 * c.model_error:.0f} % model error'}, "
@@ -209,7 +203,7 @@ def plot_estimator_study(study: "EstimatorStudy", *, title: str | None = None, a
     freqs, errors, ests = study.freqs_hz, study.model_errors, study.estimators
     quantities = (("e_acc", "acceleration"), ("e_vel", "velocity"), ("e_disp", "displacement"))
     if ax is None:
-        fig, axs = _figure(len(freqs), 3, (11.0, 3.3 * len(freqs)), sharey=True)
+        fig, axs = figure_grid(len(freqs), 3, (11.0, 3.3 * len(freqs)), sharey=True)
     else:
         axs = np.asarray(ax, dtype=object).reshape(len(freqs), 3)
         fig = axs[0, 0].figure

@@ -10,6 +10,8 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
+from ._figures import stacked_axes
+
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
@@ -18,23 +20,6 @@ if TYPE_CHECKING:  # pragma: no cover
 
 _H_UNITS = {"primary": "(m/s²)/(m/s²)", "secondary": "(m/s²)/V"}
 _LABELS = {"k_n_per_m": ("k", "N/m"), "c_ns_per_m": ("c", "N s/m"), "ku_n_per_v": ("k_u", "N/V")}
-
-
-def _axes(ax: Sequence["Axes"] | None, n: int, figsize: tuple[float, float]) -> tuple["Figure", list["Axes"]]:
-    """``n`` stacked axes sharing x on a new Agg figure, or the caller's ``n`` axes."""
-    if ax is None:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=figsize, layout="constrained")
-        FigureCanvasAgg(fig)
-        ratios = [3, 2, 1.3][:n]
-        axes = list(fig.subplots(n, 1, sharex=True, squeeze=False, height_ratios=ratios)[:, 0])
-        return fig, axes
-    axes = list(ax)
-    if len(axes) != n:
-        raise ValueError(f"ax must be a sequence of {n} Axes, got {len(axes)}")
-    return axes[0].figure, axes
 
 
 def _param_text(fit: "FitResult") -> str:
@@ -87,7 +72,8 @@ def plot_fit(
     matplotlib.figure.Figure
     """
     n_panels = 3 if coherence is not None else 2
-    fig, axes = _axes(ax, n_panels, (8.0, 7.5 if n_panels == 3 else 6.0))
+    fig, axes = stacked_axes(ax, n_panels, (8.0, 7.5 if n_panels == 3 else 6.0), sharex=True,
+                             height_ratios=(3, 2, 1.3))
     ax_mag, ax_ph = axes[0], axes[1]
     f = np.asarray(freq_hz, dtype=float)
     H = np.asarray(H)

@@ -6,32 +6,14 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+from ..frf import db
+from ._figures import stacked_axes
+
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
     from ..frf import FRF
-
-
-def _axes(ax: Sequence["Axes"] | None, n: int, figsize: tuple[float, float]) -> tuple["Figure", list["Axes"]]:
-    """``n`` stacked axes sharing x on a new Agg figure, or the caller's ``n`` axes."""
-    if ax is None:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=figsize, layout="constrained")
-        FigureCanvasAgg(fig)
-        axes = list(fig.subplots(n, 1, sharex=True, squeeze=False, height_ratios=[3, 2, 1.3])[:, 0])
-        return fig, axes
-    axes = list(ax)
-    if len(axes) != n:
-        raise ValueError(f"ax must be a sequence of {n} Axes, got {len(axes)}")
-    return axes[0].figure, axes
-
-
-def _db(mag: np.ndarray) -> np.ndarray:
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return 20.0 * np.log10(mag)
 
 
 def plot_frf(
@@ -71,13 +53,13 @@ def plot_frf(
     -------
     matplotlib.figure.Figure
     """
-    fig, (ax_m, ax_p, ax_c) = _axes(ax, 3, (8.0, 7.5))
+    fig, (ax_m, ax_p, ax_c) = stacked_axes(ax, 3, (8.0, 7.5), sharex=True, height_ratios=(3, 2, 1.3))
     f = frf.freq_hz
     pos = f > 0  # log frequency axis: the DC line is not drawn
     use = np.asarray(frf.excited if mask is None else mask, dtype=bool) & pos
     rest = ~use & pos
     mag = np.abs(frf.H)
-    mag_db = _db(mag)
+    mag_db = db(mag)
     phase_deg = np.degrees(np.angle(frf.H))
     unit = h_unit if h_unit is not None else frf.meta.get("h_unit", "-")
     name = label if label is not None else f"measured ({frf.estimator})"
@@ -87,7 +69,7 @@ def plot_frf(
     if show_sigma:
         lo = np.maximum(mag * (1 - 2 * frf.rel_error), mag * 1e-3)
         hi = mag * (1 + 2 * frf.rel_error)
-        ax_m.fill_between(f[use], _db(lo[use]), _db(hi[use]), color="C0", alpha=0.2, lw=0, label="2-sigma")
+        ax_m.fill_between(f[use], db(lo[use]), db(hi[use]), color="C0", alpha=0.2, lw=0, label="2-sigma")
     ax_p.plot(f[rest], phase_deg[rest], ".", color="0.75", ms=2)
     ax_p.plot(f[use], phase_deg[use], ".-", color="C0", ms=3, lw=0.7)
     ax_c.plot(f[rest], frf.coherence[rest], ".", color="0.75", ms=2)
@@ -99,11 +81,11 @@ def plot_frf(
         else:
             f_fit, H_fit = f, np.asarray(fit_H)
         keep = f_fit > 0
-        ax_m.plot(f_fit[keep], _db(np.abs(H_fit[keep])), color="C3", lw=1.4, label=fit_label)
+        ax_m.plot(f_fit[keep], db(np.abs(H_fit[keep])), color="C3", lw=1.4, label=fit_label)
         ax_p.plot(f_fit[keep], np.degrees(np.angle(H_fit[keep])), color="C3", lw=1.4)
         if fit_band is not None:
             b_lo, b_hi = (np.asarray(v) for v in fit_band)
-            ax_m.fill_between(f_fit[keep], _db(b_lo[keep]), _db(b_hi[keep]), color="C3", alpha=0.2, lw=0,
+            ax_m.fill_between(f_fit[keep], db(b_lo[keep]), db(b_hi[keep]), color="C3", alpha=0.2, lw=0,
                               label=f"{fit_label} band")
 
     for a in (ax_m, ax_p, ax_c):

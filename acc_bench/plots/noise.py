@@ -10,6 +10,8 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+from ._figures import new_figure
+
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
@@ -20,11 +22,7 @@ if TYPE_CHECKING:  # pragma: no cover
 def _axes(ax: Sequence["Axes"] | None, figsize: tuple[float, float]) -> tuple["Figure", list["Axes"]]:
     """Time record on top, histogram and PSD below, on a new Agg figure, or the caller's 3 Axes."""
     if ax is None:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=figsize, layout="constrained")
-        FigureCanvasAgg(fig)
+        fig = new_figure(figsize)
         mosaic = fig.subplot_mosaic([["time", "time"], ["hist", "psd"]])
         return fig, [mosaic["time"], mosaic["hist"], mosaic["psd"]]
     axes = list(ax)

@@ -12,6 +12,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..frf import db
+from ._figures import figure_grid
+
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
@@ -29,20 +32,6 @@ _CONFIG_STYLE = {
 }
 _ERROR_COLOURS = ("C3", "C0", "C1", "C2", "C4", "C5")
 _PANEL = "abcdefgh"
-
-
-def _figure(nrows: int, ncols: int, figsize: tuple[float, float], **kw) -> tuple["Figure", np.ndarray]:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=figsize, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig, fig.subplots(nrows, ncols, squeeze=False, **kw)
-
-
-def _db(x: np.ndarray) -> np.ndarray:
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return 20.0 * np.log10(np.abs(x))
 
 
 def _q(q: float) -> str:
@@ -79,7 +68,7 @@ def plot_feedforward_uncertainty(fig3: "FeedforwardFigure") -> "Figure":
     simulated bench (10-100 Hz).  (c), beyond the paper: the linear noise-free prediction from
     0.5 Hz for two weak-integrator corners alpha, with the frequency above which |T| < 1.
     """
-    fig, axs = _figure(1, 3, (15.0, 4.6))
+    fig, axs = figure_grid(1, 3, (15.0, 4.6))
     study = fig3.study
     errors = list(dict.fromkeys(c.model_error for c in study.cases))
     for j, noise in enumerate((False, True)):
@@ -89,9 +78,9 @@ def plot_feedforward_uncertainty(fig3: "FeedforwardFigure") -> "Figure":
             f = c.freq_hz
             if i == 0:
                 use = np.isfinite(c.T_predicted["passive"]) & (f > 0)
-                a.plot(f[use], _db(c.T["passive"][use]), color="0.45", lw=1.2, label="passive")
+                a.plot(f[use], db(c.T["passive"][use]), color="0.45", lw=1.2, label="passive")
             use = np.isfinite(c.T_predicted["feedforward"]) & (f > 0)
-            a.plot(f[use], _db(c.T["feedforward"][use]), color=_ERROR_COLOURS[i % len(_ERROR_COLOURS)], lw=1.0,
+            a.plot(f[use], db(c.T["feedforward"][use]), color=_ERROR_COLOURS[i % len(_ERROR_COLOURS)], lw=1.0,
                    label=f"feedforward, {_error_label(e)}")
         _freq_axis(a, 10.0, 100.0)
         a.axhline(0.0, color="k", lw=0.6)
@@ -101,11 +90,11 @@ def plot_feedforward_uncertainty(fig3: "FeedforwardFigure") -> "Figure":
         a.legend(loc="lower left", fontsize="x-small")
     a = axs[0, 2]
     f = fig3.wide_freq_hz
-    a.plot(f, _db(fig3.wide_T["passive"]), color="0.45", lw=1.2, label="passive")
+    a.plot(f, db(fig3.wide_T["passive"]), color="0.45", lw=1.2, label="passive")
     for i, (lab, a_hz) in enumerate(fig3.alpha_hz.items()):
         colour = ("C3", "C4")[i % 2]
         paper = " (paper)" if i == 0 else ""
-        a.plot(f, _db(fig3.wide_T[lab]), color=colour, lw=1.2,
+        a.plot(f, db(fig3.wide_T[lab]), color=colour, lw=1.2,
                label=f"feedforward, alpha = {a_hz:g}·2π rad/s{paper}")
         a.axvline(a_hz, color=colour, lw=0.8, ls=":")
         a.axvline(fig3.onset_hz[lab], color=colour, lw=0.8, ls="--",
@@ -128,7 +117,7 @@ def plot_estimation_errors(study: "EstimatorStudy") -> "Figure":
     """
     freqs, errors, ests = study.freqs_hz, study.model_errors, study.estimators
     quantities = (("e_acc", "acceleration"), ("e_vel", "velocity"), ("e_disp", "displacement"))
-    fig, axs = _figure(len(freqs), 3, (13.0, 3.6 * len(freqs)))
+    fig, axs = figure_grid(len(freqs), 3, (13.0, 3.6 * len(freqs)))
     x = np.arange(len(errors))
     w = 0.8 / max(len(ests), 1)
 
@@ -168,7 +157,7 @@ def plot_composite_control(study: "UncertaintyStudy") -> "Figure":
     (d) 20 % error with noise; simulated shaker sweeps, 10-100 Hz.
     """
     errors = list(dict.fromkeys(c.model_error for c in study.cases))
-    fig, axs = _figure(len(errors), 2, (12.0, 4.2 * len(errors)), sharey=True)
+    fig, axs = figure_grid(len(errors), 2, (12.0, 4.2 * len(errors)), sharey=True)
     k = 0
     for i, e in enumerate(errors):
         for j, noise in enumerate((False, True)):
@@ -178,7 +167,7 @@ def plot_composite_control(study: "UncertaintyStudy") -> "Figure":
             for m in c.metrics:
                 colour, lab, ls = _style(m.name)
                 use = np.isfinite(c.T_predicted[m.name]) & (f > 0)
-                a.plot(f[use], _db(c.T[m.name][use]), color=colour, ls=ls, lw=1.1, label=lab)
+                a.plot(f[use], db(c.T[m.name][use]), color=colour, ls=ls, lw=1.1, label=lab)
             _freq_axis(a, 10.0, 100.0)
             a.set_ylabel("transmissibility |T| (dB)")
             a.set_title(f"({_PANEL[k]}) {'matched model' if e == 0 else f'{100 * e:g} % error model'}, "
@@ -195,7 +184,7 @@ def plot_identification(fig8: "IdentificationFigure") -> "Figure":
 
     Magnitude (top) and phase (bottom); the fitted band is shaded, the unmodelled mode marked.
     """
-    fig, axs = _figure(2, 2, (13.0, 7.5), sharex=True, height_ratios=[3, 2])
+    fig, axs = figure_grid(2, 2, (13.0, 7.5), sharex=True, height_ratios=[3, 2])
     fit = fig8.fit
     k, c = fit.value("k_n_per_m"), fit.value("c_ns_per_m")
     ku = fit.value("ku_n_per_v") if "ku_n_per_v" in fit.names else float("nan")
@@ -210,16 +199,16 @@ def plot_identification(fig8: "IdentificationFigure") -> "Figure":
         am, ap = axs[0, j], axs[1, j]
         f = frf.freq_hz
         am.axvspan(*fig8.band_hz, color="C0", alpha=0.07, label=f"fitted band {fig8.band_hz[0]:g}-{fig8.band_hz[1]:g} Hz")
-        am.plot(f[used], _db(frf.H[used]), ".", color="0.2", ms=2.5, label="measured (simulated bench with plate mode)",
+        am.plot(f[used], db(frf.H[used]), ".", color="0.2", ms=2.5, label="measured (simulated bench with plate mode)",
                 rasterized=True)
-        am.plot(ff, _db(H), color="C3", lw=1.4, label=fit_label)
-        am.fill_between(ff, _db(lo), _db(hi), color="C3", alpha=0.25, lw=0, label="fit 95 % band")
+        am.plot(ff, db(H), color="C3", lw=1.4, label=fit_label)
+        am.fill_between(ff, db(lo), db(hi), color="C3", alpha=0.25, lw=0, label="fit 95 % band")
         for a in (am, ap):
             a.axvline(fig8.higher_mode_hz, color="C4", lw=0.8, ls=":")
         am.plot([], [], color="C4", lw=0.8, ls=":", label=f"unmodelled mode {fig8.higher_mode_hz:g} Hz")
         ap.plot(f[used], np.degrees(np.angle(frf.H[used])), ".", color="0.2", ms=2.5, label="measured", rasterized=True)
         ap.plot(ff, np.degrees(np.angle(H)), color="C3", lw=1.4, label="fit")
-        shown = _db(frf.H[used])
+        shown = db(frf.H[used])
         shown = shown[np.isfinite(shown)]
         if shown.size:
             am.set_ylim(shown.min() - 10.0, shown.max() + 8.0)
@@ -240,7 +229,7 @@ def plot_identification(fig8: "IdentificationFigure") -> "Figure":
 # =============================================================================== Fig. 9
 def plot_noise_record(fig9: "NoiseFigure") -> "Figure":
     """Figure 9: the payload accelerometer at rest, and its histogram with the fitted normal."""
-    fig, axs = _figure(1, 2, (13.0, 4.3), width_ratios=[2, 1])
+    fig, axs = figure_grid(1, 2, (13.0, 4.3), width_ratios=[2, 1])
     st = fig9.stats
     a = axs[0, 0]
     a.plot(fig9.time_s, fig9.x_mps2, lw=0.3, color="0.35", label="accelerometer reading at rest", rasterized=True)
@@ -272,7 +261,7 @@ def plot_noise_record(fig9: "NoiseFigure") -> "Figure":
 def plot_kalman_estimate(fig10: "KalmanFigure") -> "Figure":
     """Figure 10: Kalman estimate of the payload acceleration against the noisy reading."""
     n = len(fig10.traces)
-    fig, axs = _figure(1, n, (6.5 * n, 4.4))
+    fig, axs = figure_grid(1, n, (6.5 * n, 4.4))
     for j, tr in enumerate(fig10.traces):
         a = axs[0, j]
         t = tr.time_s - tr.time_s[0]
@@ -301,7 +290,7 @@ def plot_experiment(fig11: "ExperimentFigure") -> "Figure":
     the paper: the predicted closed loops to 400 Hz with (solid) and without (dashed) the
     unmodelled plate mode.
     """
-    fig, axs = _figure(1, 2, (14.0, 4.8))
+    fig, axs = figure_grid(1, 2, (14.0, 4.8))
     ev = fig11.evaluation
     a = axs[0, 0]
     for res in ev.results:
@@ -310,7 +299,7 @@ def plot_experiment(fig11: "ExperimentFigure") -> "Figure":
         use = np.isfinite(res.T_predicted) & (frf.freq_hz > 0)
         m = ev.metric(res.name)
         extra = "" if res.name == "passive" else f": {m.reduction_resonance_db:.1f} dB less at {m.resonance_hz:.1f} Hz"
-        a.plot(frf.freq_hz[use], _db(frf.H[use]), color=colour, lw=1.1, label=lab + extra)
+        a.plot(frf.freq_hz[use], db(frf.H[use]), color=colour, lw=1.1, label=lab + extra)
     _freq_axis(a, 10.0, 100.0)
     a.axvspan(30.0, 65.0, color="C2", alpha=0.06, label="30-65 Hz band")
     a.set_ylabel("transmissibility |T| (dB)")
@@ -320,8 +309,8 @@ def plot_experiment(fig11: "ExperimentFigure") -> "Figure":
     f = fig11.dense_freq_hz
     for name, T in fig11.dense_mode.items():
         colour, lab, _ = _style(name)
-        b.plot(f, _db(T), color=colour, lw=1.1, label=lab)
-        b.plot(f, _db(fig11.dense_no_mode[name]), color=colour, lw=0.9, ls="--")
+        b.plot(f, db(T), color=colour, lw=1.1, label=lab)
+        b.plot(f, db(fig11.dense_no_mode[name]), color=colour, lw=0.9, ls="--")
     b.plot([], [], color="k", lw=1.1, label=f"solid: with the {fig11.higher_mode_hz:g} Hz plate mode")
     b.plot([], [], color="k", lw=0.9, ls="--", label="dashed: without it")
     _freq_axis(b, float(f[0]), float(f[-1]))
@@ -339,7 +328,7 @@ def plot_robustness(rob: "RobustnessFigure") -> "Figure":
 
     Lines: mean over the noise seeds; bands: min-max over the seeds.
     """
-    fig, axs = _figure(1, 2, (13.0, 4.4))
+    fig, axs = figure_grid(1, 2, (13.0, 4.4))
     x = 100.0 * rob.model_error
     n = rob.seeds.size
     a = axs[0, 0]

@@ -4,27 +4,13 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any, Sequence
 
+from ._figures import stacked_axes
+
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
     from ..signals import Excitation
-
-
-def _axes(ax: Sequence["Axes"] | None, n: int, figsize: tuple[float, float]) -> tuple["Figure", list["Axes"]]:
-    """``n`` stacked axes on a new Agg figure, or the caller's ``n`` axes."""
-    if ax is None:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=figsize, layout="constrained")
-        FigureCanvasAgg(fig)
-        axes = list(fig.subplots(n, 1, squeeze=False)[:, 0])
-        return fig, axes
-    axes = list(ax)
-    if len(axes) != n:
-        raise ValueError(f"ax must be a sequence of {n} Axes, got {len(axes)}")
-    return axes[0].figure, axes
 
 
 def plot_excitation(
@@ -51,7 +37,7 @@ def plot_excitation(
     -------
     matplotlib.figure.Figure
     """
-    fig, (ax_w, ax_f) = _axes(ax, 2, (8.0, 5.5))
+    fig, (ax_w, ax_f) = stacked_axes(ax, 2, (8.0, 5.5))
     t = exc.time_s()
     ax_w.plot(t, exc.signal, lw=line_kw.pop("lw", 0.6), **line_kw)
     ax_w.set_xlabel("time (s)")

@@ -10,16 +10,14 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+from ..frf import db
+from ._figures import figure_grid
+
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
     from ..synthesis import DesignResponse, Margins
-
-
-def _db(H: np.ndarray) -> np.ndarray:
-    with np.errstate(divide="ignore"):
-        return 20.0 * np.log10(np.abs(H))
 
 
 def _deg(H: np.ndarray) -> np.ndarray:
@@ -57,12 +55,7 @@ def plot_design_bode(response: "DesignResponse", *, ax: Sequence[Sequence["Axes"
     if not isinstance(response, DesignResponse):
         raise TypeError(f"plot_design_bode needs a synthesis.DesignResponse (see design_response), got {type(response).__name__}")
     if ax is None:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=(13.0, 6.5), layout="constrained")
-        FigureCanvasAgg(fig)
-        axes = fig.subplots(2, 3, sharex="col")
+        fig, axes = figure_grid(2, 3, (13.0, 6.5), sharex="col")
     else:
         axes = np.asarray(ax, dtype=object)
         if axes.shape != (2, 3):
@@ -75,14 +68,14 @@ def plot_design_bode(response: "DesignResponse", *, ax: Sequence[Sequence["Axes"
     for H, label, style in ((response.ff_continuous, "continuous G_FFC / k_u", "-"),
                             (response.ff_discrete, "discrete", "--"),
                             (response.ff_with_td, "discrete with TD (linear)", ":")):
-        ff[0].semilogx(f, _db(H), style, label=label)
+        ff[0].semilogx(f, db(H), style, label=label)
         ff[1].semilogx(f, _deg(H), style, label=label)
     ff[0].set_title("Feedforward: base acceleration to volts")
     ff[0].set_ylabel("magnitude, dB re 1 V/(m/s^2)")
 
     fb = axes[:, 1]
     for H, label in ((response.fb_kalman, "Kalman filter + LQR"), (response.fb_luenberger, "Luenberger + LQR")):
-        fb[0].semilogx(f, _db(H), label=label)
+        fb[0].semilogx(f, db(H), label=label)
         fb[1].semilogx(f, _deg(H), label=label)
     fb[0].set_title("Feedback controller: payload acceleration to volts")
 
@@ -93,7 +86,7 @@ def plot_design_bode(response: "DesignResponse", *, ax: Sequence[Sequence["Axes"
                                (response.loop_luenberger, response.margins_luenberger, "Luenberger", "C1")):
         ph = _deg(H)
         phases.append(ph)
-        lp[0].semilogx(f, _db(H), color=color, label=f"L, {label}")
+        lp[0].semilogx(f, db(H), color=color, label=f"L, {label}")
         lp[1].semilogx(f, ph, color=color, label=f"L, {label}")
         lines.append(f"{label}: " + _mark_margins(lp[0], lp[1], m, color))
     lp[0].axhline(0.0, color="0.5", lw=0.8)
