@@ -54,9 +54,8 @@ class EvalOptions:
         return "_".join(parts)
 
 
-def _designs(path: Path, p: Protocol, opts: EvalOptions):
-    """The stored design, or designs on the model scaled by the model error / for several q."""
-    base = read_design(path)
+def _designs(base, path: Path, p: Protocol, opts: EvalOptions):
+    """The stored design ``base``, or designs on its model scaled by the model error / for several q."""
     if abs(base.fs_hz - p.bench.fs_hz) > 1e-9:
         raise DataError(f"{path}: the design is for {base.fs_hz:g} Hz but the bench runs at {p.bench.fs_hz:g} Hz; "
                         "run `acc-bench synthesize --force` for this sample rate")
@@ -85,14 +84,15 @@ def run_evaluate(path: Path, p: Protocol, opts: EvalOptions, *, daq: str | None 
     group = f"eval/{opts.group}"
     if rf.has_group(path, group) and not force:
         raise RunFileError(f"{path}: /{group} exists; use --force to replace it")
-    designs = _designs(path, p, opts)
+    base = read_design(path)
+    designs = _designs(base, path, p, opts)
     cfg = sim_config(p)
     seed = p.sim.seed if p.sim else 0
     rng = np.random.default_rng([seed, 200])
     sweep = build_excitation(p.evaluate.sweep, p.bench.fs_hz, rng)
     configs = ev_mod.configurations(designs, kinds=tuple(p.evaluate.configurations), u_max_v=p.evaluate.u_max_v,
                                     td_enabled=p.design.td_enabled)
-    resonance = designs[0].plant.fn_hz if opts.model_error == 0 else read_design(path).plant.fn_hz
+    resonance = base.plant.fn_hz  # the identified model's, whatever model the designs use
     if url == "sim":
         evaluation = ev_mod.evaluate_configurations(cfg, configs, sweep, resonance_hz=resonance, noise=opts.noise,
                                                     rng=rng if opts.noise else None,
@@ -103,8 +103,8 @@ def run_evaluate(path: Path, p: Protocol, opts: EvalOptions, *, daq: str | None 
     checks = ev_mod.check_thresholds(evaluation.metrics, th)
     study = None
     if opts.estimator_study:
-        study = ev_mod.estimator_study(cfg, rng=np.random.default_rng([seed, 300]), model=read_design(path).plant,
-                                       R=read_design(path).R, noise_var=cfg.sensors["payload_acc"].noise_var,
+        study = ev_mod.estimator_study(cfg, rng=np.random.default_rng([seed, 300]), model=base.plant,
+                                       R=base.R, noise_var=cfg.sensors["payload_acc"].noise_var,
                                        noise_mean=cfg.sensors["payload_acc"].noise_mean,
                                        design_options={k: v for k, v in design_kwargs(p.design).items() if k != "q"})
     with rf.transaction(path, command=command) as f:

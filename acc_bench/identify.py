@@ -344,8 +344,7 @@ def write_fit(f, label: str, result, *, replace: bool, source: str) -> None:
         "scale_by_chi2": result.scale_by_chi2,
         "fs_hz": result.fs_hz if result.fs_hz is not None else float("nan"),
         "delay_samples": result.delay_samples if result.delay_samples is not None else float("nan"),
-        "summary": json.dumps(_plain(result.summary())),
-        "values_json": json.dumps(_plain(result.as_dict())),
+        "summary": json.dumps(_plain(result.summary())),  # for a person reading the file
     }
     for key in _FIT_JSON:
         attrs[f"{key}_json"] = json.dumps(_plain(getattr(result, key)))
@@ -380,10 +379,9 @@ def read_fit_result(path: Path, label: str = "plant"):
 
 def read_fit(path: Path, label: str = "plant") -> dict[str, Any]:
     """The stored fit's values (JSON form), mass, summary and covariance."""
-    arrays, attrs, _ = rf.read_record(path, f"fit/{label}")
-    return {"values": json.loads(attrs["values_json"]), "m_kg": float(attrs["m_kg"]),
-            "summary": json.loads(attrs["summary"]), "covariance": arrays["covariance"],
-            "names": json.loads(attrs["names_json"])}
+    fit = read_fit_result(path, label)
+    return {"values": _plain(fit.as_dict()), "m_kg": fit.m_kg, "summary": _plain(fit.summary()),
+            "covariance": fit.covariance, "names": list(fit.names)}
 
 
 def read_frf_record(path: Path, label: str):
