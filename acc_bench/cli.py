@@ -321,7 +321,8 @@ def synthesize(
         from .synthesis import load_plant_file
 
         plant, R, extras = load_plant_file(source)
-        base = 'name = "plant-file"\n[bench]\nm_kg = %r\nfs_hz = %r\n[sim.truth]\nm_kg = 1.0\nk_n_per_m = 1.0\nc_ns_per_m = 1.0\nku_n_per_v = 1.0\n' % (
+        # the [design] defaults and --set overrides, validated as a protocol without a bench
+        base = 'name = "plant-file"\n[bench]\nm_kg = %r\nfs_hz = %r\ndaq = "none"\n' % (
             plant.m_kg, float(extras.get("fs_hz", 5000.0)))
         proto = P.loads(base, where=str(source), overrides=set_ or ())
         design = synth.synthesize(plant, R, fs_hz=proto.bench.fs_hz, cfg=proto.design, allow_unstable=allow_unstable)

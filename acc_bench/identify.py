@@ -272,12 +272,12 @@ def estimate_frf(path: Path, p: Protocol, channel: str, *, estimator: str | None
 
 
 def write_frf(f, label: str, result, flagged: np.ndarray, info: dict[str, Any], *, replace: bool) -> None:
+    h_units = "(m/s^2)/(m/s^2)" if label == "primary" else "(m/s^2)/V"
     rf.write_record(f, f"frf/{label}", {
         "freq_hz": result.freq_hz, "H": result.H, "coherence": result.coherence, "sigma": result.sigma,
         "rel_error": result.rel_error, "excited": result.excited, "flagged": flagged,
         "n_avg": int(result.n_avg), "estimator": result.estimator,
-    }, units={"freq_hz": "Hz", "H": "(m/s^2)/(m/s^2)" if label == "primary" else "(m/s^2)/V",
-              "sigma": "(m/s^2)/(m/s^2)" if label == "primary" else "(m/s^2)/V"},
+    }, units={"freq_hz": "Hz", "H": h_units, "sigma": h_units},
         attrs={"source": info["acq"], "meta": json.dumps(_plain(result.meta)), **{k: v for k, v in info.items() if k != "acq"}},
         dims={"H": "freq_hz", "coherence": "freq_hz", "sigma": "freq_hz"}, replace=replace)
 
