@@ -7,7 +7,7 @@ The loop, per sample ``k`` (the conventions of :meth:`acc_bench.daq.sim.SimBench
     m[k]      = ADC(y[k] + mean + white noise)            clipped at +-adc_range, quantised
     u_c[k]    = controller.step(m_base[k], m_payload[k])  volts (its own u_max_v limit inside)
     u_coil[k] = clip(u_c[k], +-dac_range_v)               the DAC
-    x[k+1]    = A x[k] + B u_eff[k]                       the ZOH bench (SimBench.discrete_model)
+    x[k+1]    = A x[k] + B u_eff[k]                       the ZOH bench (bench.discrete_model)  
 
 with ``d = config.io_delay_samples``.  For ``d >= 1`` the loop is causal.  For ``d = 0`` the
 sample ``y[k]`` sees the coil value computed from it (the paper's ``z[k] = C x[k] + D u[k]``):
@@ -57,8 +57,8 @@ from typing import Literal
 
 import numpy as np
 
+from .bench import SimConfig, continuous_model, discrete_model, flicker_noise
 from .controller import ACCController
-from .daq.sim import SimBench, SimConfig, flicker_noise
 from .errors import DataError, DesignError, UnstableError
 from .frf import FRF, periodic_frf
 from .plant import discrete_freq_response
@@ -206,7 +206,7 @@ def _gain_row(design, K: np.ndarray, current: bool) -> list[float]:
 
 def _check_inputs(config: SimConfig, controller: ACCController | None) -> None:
     if not isinstance(config, SimConfig):
-        raise DataError(f"config must be a daq.sim.SimConfig, got {type(config).__name__}")
+        raise DataError(f"config must be a bench.SimConfig, got {type(config).__name__}")
     if controller is not None:
         if not isinstance(controller, ACCController):
             raise DesignError(f"controller must be an ACCController or None, got {type(controller).__name__}")
@@ -217,7 +217,7 @@ def _check_inputs(config: SimConfig, controller: ACCController | None) -> None:
 
 def _setup(config: SimConfig, controller: ACCController | None, v_sh: np.ndarray, *, check_block_samples: int,
            saturation_stop_fraction: float | None) -> _Setup:
-    model = SimBench(config).discrete_model()
+    model = discrete_model(config)
     d = int(config.io_delay_samples)
     fp = np.zeros(_NF)
     ip = np.zeros(_NI, dtype=np.int64)
@@ -289,7 +289,7 @@ def _setup(config: SimConfig, controller: ACCController | None, v_sh: np.ndarray
     fp[_F_BOUND_A] = min(ACC_BOUND_MAX_MPS2, ACC_BOUND_FACTOR * max(level, noise_level, 1e-3))
     fp[_F_BOUND_U] = U_BOUND_FACTOR * float(config.dac_range_v)
     fp[_F_SAT_FRAC] = math.inf if saturation_stop_fraction is None else float(saturation_stop_fraction)
-    P = _coil_states(SimBench(config).continuous_model())
+    P = _coil_states(continuous_model(config))
     c = np.ascontiguousarray
     return _Setup(c(model.A), c(model.B), c(model.C), c(model.D),
                   c(model.A[np.ix_(P, P)]), c(model.B[P, 1]), c(model.C[:, P]), c(model.D[:, 1]),
@@ -982,7 +982,7 @@ def closed_loop_ss(
     Returns (A, B, C, D) of shapes (n, n), (n, 3), (5, n), (5, 3).
     """
     _check_inputs(config, controller)
-    model = SimBench(config).discrete_model()
+    model = discrete_model(config)
     Ap, Bp, Cp, Dp = model.A, model.B, model.C, model.D
     nx = Ap.shape[0]
     d = int(config.io_delay_samples)
@@ -1085,7 +1085,7 @@ def closed_loop_response(config: SimConfig, controller: ACCController | None, fr
     f = np.atleast_1d(np.asarray(freq_hz, dtype=float))
     if f.ndim != 1 or not np.all(np.isfinite(f)) or np.any(f < 0) or np.any(f >= config.fs_hz / 2):
         raise DataError(f"freq_hz must be finite, >= 0 and below Nyquist {config.fs_hz / 2:g} Hz")
-    model = SimBench(config).discrete_model()
+    model = discrete_model(config)
     G = discrete_freq_response(model.A, model.B, model.C, model.D, f, config.fs_hz)  # (n, 2 out, 2 in)
     zd = np.exp(-2j * np.pi * f * int(config.io_delay_samples) / config.fs_hz)
     Gs = G[:, :, 0] * zd[:, None]
@@ -1137,7 +1137,7 @@ def loop_gain(config: SimConfig, controller: ACCController, freq_hz: np.ndarray)
     """
     _check_inputs(config, controller)
     f = np.atleast_1d(np.asarray(freq_hz, dtype=float))
-    model = SimBench(config).discrete_model()
+    model = discrete_model(config)
     Gu = discrete_freq_response(model.A, model.B[:, 1:], model.C[1:], model.D[1:, 1:], f, config.fs_hz)[:, 0, 0]
     A, B, C, D = _controller_ss(controller)
     if A.shape[0]:

@@ -36,8 +36,8 @@ from typing import Any, Callable, Literal
 import numpy as np
 
 from . import closedloop as cl
+from .bench import SimConfig, discrete_model
 from .controller import ACCController, KalmanForm
-from .daq.sim import SimBench, SimConfig
 from .errors import DataError, DesignError
 from .frf import FRF, db
 from .lti import simulate_lti
@@ -861,7 +861,7 @@ def estimator_study(
         raise DataError(f"noise_var must be a finite number >= 0, got {noise_var!r}")
     fs = config.fs_hz
     n = int(round(duration_s * fs))
-    bench = SimBench(config).discrete_model()
+    bench = discrete_model(config)
     iy, iv = bench.states.index("payload_disp_m"), bench.states.index("payload_vel_mps")
     # outputs of the truth: payload displacement, velocity and acceleration
     Csel = np.vstack([np.eye(bench.A.shape[0])[[iy, iv]], bench.C[1:2]])

@@ -30,7 +30,7 @@ import numpy as np
 
 from acc_bench import closedloop as cl
 from acc_bench.controller import ACCController
-from acc_bench.daq.sim import SensorConfig, SimConfig
+from acc_bench.bench import SensorConfig, SimConfig
 from acc_bench.plant import Plant
 from acc_bench.synthesis import PAPER_R, design_from_plant
 

@@ -11,7 +11,8 @@ from backend_contract import BackendContract
 from acc_bench.daq import base
 from acc_bench.daq.base import INPUTS, UNITS, Capabilities, Recording, check_drive, flag_runs, open_backend
 from acc_bench.daq.safety import SafeBackend, SafetyLimits
-from acc_bench.daq.sim import SensorConfig, SimBench, SimConfig
+from acc_bench.bench import SensorConfig, SimConfig
+from acc_bench.daq.sim import SimBench
 from acc_bench.errors import BackendError, DataError, ProtocolError
 
 PAPER_NOISE = SensorConfig(noise_mean=-0.0056, noise_var=0.0057, adc_range=100.0)

@@ -10,7 +10,7 @@ import pytest
 
 from acc_bench import closedloop as cl
 from acc_bench.controller import ACCController
-from acc_bench.daq.sim import SensorConfig, SimBench, SimConfig
+from acc_bench.bench import SensorConfig, SimConfig, discrete_model
 from acc_bench.errors import DataError, DesignError, UnstableError
 from acc_bench.lti import simulate_lti
 from acc_bench.plant import Plant
@@ -345,4 +345,4 @@ def test_record_is_frozen_and_readonly(design):
     with pytest.raises(ValueError):
         rec.coil_v[0] = 1.0
     assert rec.status == "complete" and math.isnan(rec.stop_time_s) and rec.flags()["n_saturated"] == 0
-    assert SimBench(bench()).discrete_model().A.shape[0] >= 5
+    assert discrete_model(bench()).A.shape[0] >= 5

@@ -11,7 +11,7 @@ import pytest
 
 from acc_bench import closedloop as cl
 from acc_bench import evaluate as ev
-from acc_bench.daq.sim import SensorConfig, SimConfig
+from acc_bench.bench import SensorConfig, SimConfig
 from acc_bench.errors import DataError, DesignError
 from acc_bench.plant import Plant
 from acc_bench.signals import log_sweep

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from acc_bench import lti
-from acc_bench.daq.sim import SimBench, SimConfig
+from acc_bench.bench import SimConfig, discrete_model
 from acc_bench.errors import DataError
 from acc_bench.plant import Plant, zoh
 
@@ -35,7 +35,7 @@ def sdof():
 
 
 def bench():
-    Ad, Bd, C, D, *_ = SimBench(SimConfig(higher_mode_hz=400.0)).discrete_model()
+    Ad, Bd, C, D, *_ = discrete_model(SimConfig(higher_mode_hz=400.0))
     return Ad, Bd, C, D
 
 

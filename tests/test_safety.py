@@ -14,7 +14,8 @@ import pytest
 
 from acc_bench.daq.base import INPUTS, OUTPUTS, UNITS, Capabilities, Recording, check_drive
 from acc_bench.daq.safety import SafeBackend, SafetyLimits, fade, windowed_rms
-from acc_bench.daq.sim import SensorConfig, SimBench, SimConfig
+from acc_bench.bench import SensorConfig, SimConfig
+from acc_bench.daq.sim import SimBench
 from acc_bench.errors import AbortedError, BackendError, DataError, ProtocolError
 
 FS = 1000.0

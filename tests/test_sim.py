@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from acc_bench.daq.base import INPUTS, OUTPUTS
-from acc_bench.daq.sim import SensorConfig, SimBench, SimConfig, augmented_model
+from acc_bench.bench import INPUTS, OUTPUTS, SensorConfig, SimConfig, continuous_model, discrete_model
+from acc_bench.daq.sim import SimBench, backend_from_url
 from acc_bench.errors import BackendError, DataError, ProtocolError
 from acc_bench.plant import Plant, discrete_freq_response, zoh
 
@@ -52,7 +52,7 @@ def test_shaker_sine_gives_truth_transmissibility(freq_hz):
     tail = slice(int(SETTLE_S * FS), None)
     ratio = phasor(rec.channels["payload_acc"][tail], freq_hz, FS) / phasor(rec.channels["base_acc"][tail], freq_hz, FS)
     # exact: the sampled record is the ZOH-discrete augmented model (rounding and 1e-10 transient)
-    Ad, Bd, C, D, *_ = b.discrete_model()
+    Ad, Bd, C, D, *_ = discrete_model(b.config)
     H = discrete_freq_response(Ad, Bd, C, D, [freq_hz], FS)[0]
     assert abs(ratio / (H[1, 0] / H[0, 0]) - 1) < 1e-7
     # against the continuous truth G_aa (Eq. 4): the sampled base acceleration carries the ZOH
@@ -67,7 +67,7 @@ def test_shaker_sine_gives_truth_transmissibility(freq_hz):
 
 def test_augmented_continuous_model_has_truth_ratio_exactly():
     # in continuous time base -> payload is G_aa exactly, whatever the shaker does
-    A, B, C, D, states, inputs, outputs = SimBench(SimConfig(truth=TRUTH)).continuous_model()
+    A, B, C, D, states, inputs, outputs = continuous_model(SimConfig(truth=TRUTH))
     assert inputs == ("shaker_v", "coil_v") and outputs == ("base_acc", "payload_acc")
     assert len(states) == A.shape[0] == 7  # 5 physical states + the shaker amplifier's two
     f = np.array([5.0, 20.0, 35.0, 80.0, 300.0])
@@ -268,7 +268,7 @@ def test_abort_between_blocks_returns_partial_record():
 def test_higher_mode():
     mu, fh = 0.05, 400.0
     b = SimBench(SimConfig(truth=TRUTH, higher_mode_hz=fh, higher_mode_mass_ratio=mu, higher_mode_zeta=1e-4))
-    A, B, C, D, states, *_ = b.continuous_model()
+    A, B, C, D, states, *_ = continuous_model(b.config)
     assert len(states) == 9 and states[5:7] == ("mode_disp_m", "mode_vel_mps")
     # the payload's modes are those of the 2-DOF chain m_1 - k_2 - m_2 on k: K v = w^2 M v
     m1, m2, k2 = (1 - mu) * TRUTH.m_kg, mu * TRUTH.m_kg, mu * TRUTH.m_kg * (2 * np.pi * fh) ** 2
@@ -284,17 +284,17 @@ def test_higher_mode():
     H = np.array([(C @ np.linalg.solve(2j * np.pi * fi * np.eye(A.shape[0]) - A, B) + D)[1, 1] for fi in f])
     assert abs(f[np.argmin(np.abs(H))] - fh) <= 0.1
     # below the mode the plant is the SDOF truth: at 35 Hz within 1 % (the mode adds ~mu (35/400)^2)
-    Ad, Bd, Cd, Dd, *_ = b.discrete_model()
+    Ad, Bd, Cd, Dd, *_ = discrete_model(b.config)
     H35 = discrete_freq_response(Ad, Bd, Cd, Dd, [35.0], b.config.fs_hz)[0]
-    H0 = discrete_freq_response(*SimBench(SimConfig(truth=TRUTH)).discrete_model()[:4], [35.0], 5000.0)[0]
+    H0 = discrete_freq_response(*discrete_model(SimConfig(truth=TRUTH))[:4], [35.0], 5000.0)[0]
     assert abs(abs(H35[1, 0] / H0[1, 0]) - 1) < 0.01
     assert abs(abs(H35[1, 1] / H0[1, 1]) - 1) < 0.01
 
 
 def test_discrete_model_is_zoh_of_continuous():
-    b = SimBench(SimConfig(truth=TRUTH, fs_hz=8000.0))
-    A, B, C, D, *_ = b.continuous_model()
-    Ad, Bd, Cd, Dd, states, inputs, outputs = b.discrete_model()
+    cfg = SimConfig(truth=TRUTH, fs_hz=8000.0)
+    A, B, C, D, *_ = continuous_model(cfg)
+    Ad, Bd, Cd, Dd, states, inputs, outputs = discrete_model(cfg)
     Ad_ref, Bd_ref = zoh(A, B, 1 / 8000.0)
     np.testing.assert_array_equal(Ad, Ad_ref)
     np.testing.assert_array_equal(Bd, Bd_ref)
@@ -355,7 +355,9 @@ def test_playrec_misuse():
         b.playrec({"shaker": np.zeros(10)})
 
 
-def test_augmented_model_function_matches_method():
-    cfg = SimConfig(truth=TRUTH)
-    m = augmented_model(cfg)
-    assert np.array_equal(m.A, SimBench(cfg).continuous_model().A)
+def test_backend_from_url_builds_the_configured_bench():
+    cfg = SimConfig(truth=TRUTH, seed=4)
+    assert backend_from_url("", config=cfg).config is cfg
+    assert backend_from_url("", seed=5).config.seed == 5
+    with pytest.raises(ProtocolError, match="either config= or SimConfig fields"):
+        backend_from_url("", config=cfg, seed=5)

@@ -31,9 +31,9 @@ import numpy as np
 import pytest
 from backend_contract import BackendContract
 
+from acc_bench.bench import INPUTS, acquisition_randomness, discrete_model
 from acc_bench.controller import ACCController
 from acc_bench.daq import udp_wire as w
-from acc_bench.daq.base import INPUTS
 from acc_bench.daq.safety import SafeBackend, SafetyLimits
 from acc_bench.daq.sim import SimBench
 from acc_bench.daq.target_emulator import (
@@ -220,11 +220,10 @@ def host_closed_loop(config, ctrl: ACCController, shaker: np.ndarray, coil_add: 
     """Independent closed loop: numpy per sample, SimBench's model, the target's timing rule
     (u_act[k] = dac[k - d], reading y = C x + D u_act; with d = 0 the coil feed-through loop is
     solved with the controller's linear feed-through gain).  Returns (n, 4) like the TLM columns."""
-    bench = SimBench(config)
-    m = bench.discrete_model()
+    m = discrete_model(config)
     A, B, C, D = m.A, m.B, m.C, m.D
     n = len(shaker)
-    noise, _ = bench._draw_randomness(acq, n)
+    noise, _ = acquisition_randomness(config, acq, n)
     e = np.column_stack([noise[name] for name in INPUTS])
     mean = np.array([config.sensors[name].noise_mean for name in INPUTS])
     rng = np.array([config.sensors[name].adc_range for name in INPUTS])

@@ -1,6 +1,7 @@
-"""DAQ targets: the Backend protocol, the safety layer and the simulated bench.
+"""DAQ targets: the Backend protocol and the safety layer.
 
-Optional backends (``udp``, ``audio``, ``ni``) are imported lazily by :func:`open_backend`.
+The backends (``sim``, ``udp``, ``audio``, ``ni``) are imported lazily by :func:`open_backend`;
+the simulated bench's configuration and model live in :mod:`acc_bench.bench`.
 """
 
 from .base import (
@@ -14,7 +15,6 @@ from .base import (
     parse_backend_url,
 )
 from .safety import SafeBackend, SafetyLimits
-from .sim import SensorConfig, SimBench, SimConfig
 
 __all__ = [
     "INPUTS",
@@ -25,9 +25,6 @@ __all__ = [
     "Recording",
     "SafeBackend",
     "SafetyLimits",
-    "SensorConfig",
-    "SimBench",
-    "SimConfig",
     "open_backend",
     "parse_backend_url",
 ]

@@ -31,8 +31,8 @@ Conventions a backend must keep (the contract test in ``tests/backend_contract.p
   disturbance drive (``"shaker"``) and follows the same block, progress and abort rules.
 
 Backends are chosen by URL with :func:`open_backend`.  A module ``acc_bench.daq.<kind>`` for
-``udp``, ``audio`` and ``ni`` provides ``backend_from_url(address: str, **config) -> Backend``
-(``address`` is ``"HOST:PORT"`` or the device name) and imports its optional library lazily.
+``sim``, ``udp``, ``audio`` and ``ni`` provides ``backend_from_url(address: str, **config) -> Backend``
+(``address`` is ``"HOST:PORT"``, the device name or empty for ``sim``) and imports its optional library lazily.
 """
 
 from __future__ import annotations
@@ -46,10 +46,9 @@ from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
+from ..bench import INPUTS, OUTPUTS
 from ..errors import BackendError, DataError, ProtocolError
 
-INPUTS: tuple[str, ...] = ("base_acc", "payload_acc")
-OUTPUTS: tuple[str, ...] = ("shaker", "coil")
 INPUT_UNIT = "m/s^2"
 OUTPUT_UNIT = "V"
 UNITS: dict[str, str] = {**{name: INPUT_UNIT for name in INPUTS}, **{name: OUTPUT_UNIT for name in OUTPUTS}}
@@ -304,6 +303,7 @@ def overload_events(
 _ACCEPTED = "accepted forms: 'sim', 'udp://HOST:PORT', 'audio:DEVICE', 'ni:DEVICE'"
 
 _INSTALL_HINTS = {
+    "sim": "the sim backend uses only numpy; reinstall acc-bench (pip install -e .)",
     "udp": "the udp backend uses only the standard library; reinstall acc-bench (pip install -e .)",
     "audio": (
         "audio backend needs sounddevice: pip install 'acc-bench[audio]' and Debian libportaudio2 "
@@ -342,7 +342,7 @@ def open_backend(url: str, **config: Any) -> Backend:
     ----------
     url : ``"sim"``, ``"udp://HOST:PORT"``, ``"audio:DEVICE"`` or ``"ni:DEVICE"``.
     **config : backend options.  For ``"sim"``: either ``config=SimConfig(...)`` or the
-        :class:`~acc_bench.daq.sim.SimConfig` fields as keywords.
+        :class:`~acc_bench.bench.SimConfig` fields as keywords.
 
     Raises
     ------
@@ -351,15 +351,6 @@ def open_backend(url: str, **config: Any) -> Backend:
         says what to install).
     """
     kind, address = parse_backend_url(url)
-    if kind == "sim":
-        from .sim import SimBench, SimConfig
-
-        cfg = config.pop("config", None)
-        if cfg is None:
-            cfg = SimConfig(**config)
-        elif config:
-            raise ProtocolError(f"open_backend('sim'): give either config= or SimConfig fields, not both ({sorted(config)})")
-        return SimBench(cfg)
     module_name = f"acc_bench.daq.{kind}"
     try:
         module = importlib.import_module(module_name)

@@ -55,7 +55,7 @@ from ..errors import AccBenchError, DataError, DesignError, ProtocolError
 from ..lti import LtiSimulator
 from . import udp_wire as w
 from .base import INPUTS, OVERLOAD_FRACTION
-from .sim import SimBench, SimConfig
+from ..bench import SimConfig, acquisition_randomness, discrete_model
 
 PacingChoice = Literal["lockstep", "realtime", "any"]
 
@@ -339,8 +339,7 @@ class EmulatedPlant:
 
     def __init__(self, config: SimConfig) -> None:
         self.config = config
-        self.bench = SimBench(config)
-        m = self.bench.discrete_model()
+        m = discrete_model(config)
         self.A, self.B, self.C, self.D = (np.asarray(M, dtype=float) for M in (m.A, m.B, m.C, m.D))
         self.fs_hz = float(config.fs_hz)
         self.delay = int(config.io_delay_samples)
@@ -381,7 +380,7 @@ class EmulatedPlant:
         self._in_acq = True
         self._stuck_value = None
         if n_total > 0:
-            noise, lost = self.bench._draw_randomness(acq, int(n_total))  # SimBench's own draw: same noise
+            noise, lost = acquisition_randomness(self.config, acq, int(n_total))  # SimBench's draw: same noise
             self._noise = np.column_stack([noise[name] for name in INPUTS])
             self._lost = lost
             self._open_rng = None

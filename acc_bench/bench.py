@@ -1,0 +1,402 @@
+"""The simulated bench's configuration and model: what the bench *is*, apart from any backend.
+
+:class:`SimConfig` (the protocol's ``[sim]`` table) says what the bench is; :func:`continuous_model`
+and :func:`discrete_model` are its augmented plant; :func:`flicker_noise` its 1/f sensor noise.
+The simulated backend (:mod:`acc_bench.daq.sim`), the UDP target emulator, the closed-loop
+simulation and the paper figures all use this one model.
+
+Physical model (continuous time, simulated exactly with a zero-order hold on both DAC outputs)
+------------------------------------------------------------------------------------------------
+Shaker.  The power amplifier (second-order Butterworth low-pass at ``shaker_amplifier_hz``,
+its output ``a``) drives the shaker coil, whose current lags the voltage (first order,
+``shaker_electrical_hz``); the current's force moves a table on its suspension
+(``shaker_suspension_hz``, ``shaker_suspension_zeta``).  With the current ``i`` in volt
+equivalents, ``omega_e = 2 pi f_e``, ``omega_s = 2 pi f_s`` and ``g`` the flat-band gain:
+
+    a''    = omega_a^2 (v_shaker - a) - sqrt(2) omega_a a'         (amplifier)
+    i'     = omega_e (a - i)
+    y_d''  = -omega_s^2 y_d - 2 zeta_s omega_s y_d' + g i          (base acceleration)
+
+so ``y_d'' / v_shaker = g`` between the suspension and electrical corners, falls as ``s^2`` below
+the suspension (a shaker cannot hold a DC acceleration), and has no direct feed-through: the base
+acceleration is continuous and the ZOH images are attenuated.  The amplifier matters for
+sampling: the DAC's staircase has images at ``fs +- f`` of relative size about ``f / fs``; an
+accelerometer sampled without an anti-aliasing filter (as here) folds what survives of them back
+onto ``f`` in the *base* record but not in the payload record (the payload filters them), a
+spurious phase lead in the primary FRF (0.2 samples with the current lag alone, a chi-square of
+3 per line in the fit).  The amplifier's roll-off (1 kHz: 28 dB at 4.95 kHz) brings it below
+the noise, as a real bench's amplifier bandwidth and ADC anti-aliasing filter do.  The table is taken as much heavier
+than the payload (no reaction of the payload or coil force on the base).
+
+Payload (Eqs. 1-3 of the paper):
+
+    m y'' = -k (y - y_d) - c (y' - y_d') + k_u u_coil
+
+Optional unmodelled higher mode (``higher_mode_hz``).  A fraction ``mu = higher_mode_mass_ratio``
+of the payload mass (a thin top plate or a cantilevered part) sits on its own spring and damper
+on the rest, ``m_1 = (1 - mu) m`` carrying the spring, damper, coil and accelerometer:
+
+    m_1 y'' = -k (y - y_d) - c (y' - y_d') - k_2 (y - y_2) - c_2 (y' - y_2') + k_u u_coil
+    m_2 y_2'' = -k_2 (y_2 - y) - c_2 (y_2' - y')
+
+with ``m_2 = mu m``, ``k_2 = m_2 omega_h^2``, ``c_2 = 2 zeta_h m_2 omega_h``.  ``higher_mode_hz``
+is the mode's frequency with the main mass held still (the anti-resonance of the payload
+accelerometer); the coupled resonance sits just above, near ``f_h / sqrt(1 - mu)`` when
+``f_h >> f_n``.  The total mass is still ``m``, so the low-frequency behaviour (and the fitted
+``k``, ``c``) is that of the SDOF truth; above the mode only ``m_1`` moves with the coil.
+
+Sensors: ``reading = acceleration + noise_mean + white N(0, noise_var) [+ flicker]``, then the
+ADC: clipped at ``+-adc_range`` (flagged as overload) and quantised to ``adc_bits``.  Flicker
+noise, when ``flicker_corner_hz`` is set, adds a one-sided PSD ``S_w f_c / f`` on top of the
+white PSD ``S_w = 2 noise_var / fs``: at the corner both are equal.
+
+I/O delay: the DAC outputs act ``io_delay_samples`` samples after they are commanded.
+
+Faults (small and tested): ``dropout_prob`` loses each packet of ``dropout_packet_samples``
+input samples with that probability (NaN in every input and a ``"gap"`` event, as a host does
+when a sample-index gap shows up); ``stuck_sensor`` freezes one input at its value at
+``stuck_at_s``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from .errors import ProtocolError
+from .plant import Plant, zoh
+
+#: The bench's input channels (accelerometers, m/s^2) and output channels (DACs, V).
+INPUTS: tuple[str, ...] = ("base_acc", "payload_acc")
+OUTPUTS: tuple[str, ...] = ("shaker", "coil")
+
+
+def paper_plant() -> Plant:
+    """The paper's identified payload (m = 0.76 kg, k = 3.74e4 N/m, c = 9.5 N s/m, k_u = 4.5 N/V)."""
+    return Plant(m_kg=0.76, k_n_per_m=3.74e4, c_ns_per_m=9.5, ku_n_per_v=4.5)
+
+
+def _positive(owner: str, name: str, value: Any, *, allow_zero: bool = False) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    ok = ok and (value >= 0 if allow_zero else value > 0)
+    if not ok:
+        rel = ">= 0" if allow_zero else "> 0"
+        raise ProtocolError(f"{owner}.{name} must be a finite number {rel}, got {value!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorConfig:
+    """One accelerometer and its ADC channel.
+
+    Parameters
+    ----------
+    noise_mean : mean of the sensor noise (offset), m/s^2.
+    noise_var : variance of the white Gaussian noise per sample, (m/s^2)^2.
+    adc_range : full-scale range, m/s^2: readings are clipped at +-adc_range.
+    adc_bits : ADC resolution in bits (LSB = 2 adc_range / 2^bits), None for no quantisation.
+    flicker_corner_hz : corner of an added 1/f noise (PSD equal to the white PSD there), Hz;
+        None for white noise only.
+    """
+
+    noise_mean: float = 0.0
+    noise_var: float = 0.0
+    adc_range: float = 100.0
+    adc_bits: int | None = None
+    flicker_corner_hz: float | None = None
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.noise_mean, (int, float)) and math.isfinite(self.noise_mean)):
+            raise ProtocolError(f"SensorConfig.noise_mean must be a finite number, got {self.noise_mean!r}")
+        _positive("SensorConfig", "noise_var", self.noise_var, allow_zero=True)
+        _positive("SensorConfig", "adc_range", self.adc_range)
+        if self.adc_bits is not None and not (
+            isinstance(self.adc_bits, int) and not isinstance(self.adc_bits, bool) and 2 <= self.adc_bits <= 32
+        ):
+            raise ProtocolError(f"SensorConfig.adc_bits must be an int in 2-32 or None, got {self.adc_bits!r}")
+        if self.flicker_corner_hz is not None:
+            _positive("SensorConfig", "flicker_corner_hz", self.flicker_corner_hz)
+
+    @property
+    def lsb(self) -> float | None:
+        """Quantisation step, m/s^2 (None without quantisation)."""
+        return None if self.adc_bits is None else 2.0 * self.adc_range / 2**self.adc_bits
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """Everything the simulated bench is (the protocol's ``[sim]`` table).
+
+    Parameters
+    ----------
+    truth : the true payload (m, k, c, k_u).
+    fs_hz : sample rate of every channel, Hz.
+    seed : root seed (>= 0) of every random draw.
+    shaker_gain_mps2_per_v : base acceleration per volt in the flat band, (m/s^2)/V.
+    shaker_suspension_hz, shaker_suspension_zeta : table suspension mode.
+    shaker_electrical_hz : corner of the current lag, Hz.
+    shaker_amplifier_hz : corner of the amplifier's second-order Butterworth roll-off, Hz
+        (None: an ideal amplifier).
+    higher_mode_hz, higher_mode_zeta, higher_mode_mass_ratio : optional unmodelled mode (see the
+        module docstring); None for none.
+    sensors : input name -> :class:`SensorConfig` (missing inputs get the defaults; a mapping of
+        field values is accepted in place of a SensorConfig).
+    io_delay_samples : samples between commanding a DAC value and its effect.
+    dac_range_v : DAC saturation, V (both outputs).
+    dropout_prob : probability that a packet of ``dropout_packet_samples`` input samples is lost.
+    dropout_packet_samples : samples per packet for ``dropout_prob``.
+    stuck_sensor : input name that freezes at ``stuck_at_s`` (None for none).
+    stuck_at_s : time into each acquisition at which ``stuck_sensor`` freezes, s.
+    block_s : length of the blocks ``playrec`` works in (abort and progress granularity), s.
+    pace : 0 (default) runs as fast as possible in virtual time; ``pace > 0`` paces the blocks
+        so that virtual time runs ``pace`` times as fast as wall-clock time (1: real time), for
+        demos and for tests that interrupt an acquisition.  The data do not depend on it.
+    """
+
+    truth: Plant = dataclasses.field(default_factory=paper_plant)
+    fs_hz: float = 5000.0
+    seed: int = 0
+    shaker_gain_mps2_per_v: float = 2.0
+    shaker_suspension_hz: float = 3.0
+    shaker_suspension_zeta: float = 0.2
+    shaker_electrical_hz: float = 2000.0
+    shaker_amplifier_hz: float | None = 1000.0
+    higher_mode_hz: float | None = None
+    higher_mode_zeta: float = 0.02
+    higher_mode_mass_ratio: float = 0.05
+    sensors: dict[str, SensorConfig] = dataclasses.field(default_factory=dict)
+    io_delay_samples: int = 0
+    dac_range_v: float = 10.0
+    dropout_prob: float = 0.0
+    dropout_packet_samples: int = 50
+    stuck_sensor: str | None = None
+    stuck_at_s: float = 0.0
+    block_s: float = 0.1
+    pace: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.truth, Plant):
+            raise ProtocolError(f"SimConfig.truth must be a plant.Plant, got {type(self.truth).__name__}")
+        _positive("SimConfig", "fs_hz", self.fs_hz)
+        if not (isinstance(self.seed, (int, np.integer)) and not isinstance(self.seed, bool) and self.seed >= 0):
+            raise ProtocolError(f"SimConfig.seed must be an int >= 0, got {self.seed!r}")
+        for name in ("shaker_gain_mps2_per_v", "shaker_suspension_hz", "shaker_suspension_zeta",
+                     "shaker_electrical_hz", "higher_mode_zeta", "dac_range_v", "block_s"):
+            _positive("SimConfig", name, getattr(self, name))
+        if self.higher_mode_hz is not None:
+            _positive("SimConfig", "higher_mode_hz", self.higher_mode_hz)
+        if self.shaker_amplifier_hz is not None:
+            _positive("SimConfig", "shaker_amplifier_hz", self.shaker_amplifier_hz)
+        if not (isinstance(self.higher_mode_mass_ratio, (int, float)) and 0 < self.higher_mode_mass_ratio < 0.5):
+            raise ProtocolError(
+                f"SimConfig.higher_mode_mass_ratio must be in (0, 0.5), got {self.higher_mode_mass_ratio!r}"
+            )
+        for name in ("io_delay_samples", "dropout_packet_samples"):
+            value = getattr(self, name)
+            low = 0 if name == "io_delay_samples" else 1
+            if not (isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= low):
+                raise ProtocolError(f"SimConfig.{name} must be an int >= {low}, got {value!r}")
+        if not (isinstance(self.dropout_prob, (int, float)) and 0 <= self.dropout_prob < 1):
+            raise ProtocolError(f"SimConfig.dropout_prob must be in [0, 1), got {self.dropout_prob!r}")
+        if self.stuck_sensor is not None and self.stuck_sensor not in INPUTS:
+            raise ProtocolError(f"SimConfig.stuck_sensor must be one of {list(INPUTS)} or None, got {self.stuck_sensor!r}")
+        _positive("SimConfig", "stuck_at_s", self.stuck_at_s, allow_zero=True)
+        _positive("SimConfig", "pace", self.pace, allow_zero=True)
+        if not isinstance(self.sensors, Mapping):
+            raise ProtocolError(f"SimConfig.sensors must be a mapping of input name -> SensorConfig, got {self.sensors!r}")
+        sensors = {}
+        for name, sc in self.sensors.items():
+            if name not in INPUTS:
+                raise ProtocolError(f"SimConfig.sensors has unknown input {name!r}; inputs are {list(INPUTS)}")
+            if isinstance(sc, Mapping):
+                try:
+                    sc = SensorConfig(**sc)
+                except TypeError as exc:
+                    raise ProtocolError(f"SimConfig.sensors[{name!r}]: {exc}") from exc
+            if not isinstance(sc, SensorConfig):
+                raise ProtocolError(f"SimConfig.sensors[{name!r}] must be a SensorConfig, got {sc!r}")
+            sensors[name] = sc
+        for name in INPUTS:
+            sensors.setdefault(name, SensorConfig())
+        object.__setattr__(self, "sensors", sensors)
+
+    @property
+    def block_samples(self) -> int:
+        return max(1, int(round(self.block_s * self.fs_hz)))
+
+
+class StateSpaceModel(NamedTuple):
+    """A state-space model with named signals: ``(A, B, C, D, states, inputs, outputs)``.
+
+    Continuous: ``x' = A x + B u``; discrete: ``x[k+1] = A x[k] + B u[k]``; both
+    ``y = C x + D u`` (inputs in volts, outputs in m/s^2).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    states: tuple[str, ...]
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+
+
+def continuous_model(config: SimConfig) -> StateSpaceModel:
+    """The augmented continuous model of the bench (see the module docstring).
+
+    Parameters
+    ----------
+    config : the bench.
+
+    Returns
+    -------
+    StateSpaceModel
+        States ``[shaker_current_v, base_disp_m, base_vel_mps, payload_disp_m, payload_vel_mps
+        (, mode_disp_m, mode_vel_mps) (, shaker_amp_v, shaker_amp_rate_v_per_s)]``, inputs
+        ``[shaker_v, coil_v]`` and noise-free outputs ``[base_acc, payload_acc]`` in m/s^2.
+    """
+    p = config.truth
+    we = 2 * math.pi * config.shaker_electrical_hz
+    ws = 2 * math.pi * config.shaker_suspension_hz
+    zs = config.shaker_suspension_zeta
+    g = config.shaker_gain_mps2_per_v
+    m, k, c, ku = p.m_kg, p.k_n_per_m, p.c_ns_per_m, p.ku_n_per_v
+    higher = config.higher_mode_hz is not None
+    amp = config.shaker_amplifier_hz is not None
+    n = (7 if higher else 5) + (2 if amp else 0)
+    I, YD, VD, Y, V, Y2, V2 = range(7)
+    A1, A2 = n - 2, n - 1  # amplifier output and its derivative, last so the others keep their index
+    A = np.zeros((n, n))
+    B = np.zeros((n, 2))
+    # i' = omega_e (a - i), a = v_shaker without the amplifier
+    A[I, I] = -we
+    if amp:
+        wa = 2 * math.pi * config.shaker_amplifier_hz
+        # a' = a_dot ;  a_dot' = omega_a^2 (v_shaker - a) - sqrt(2) omega_a a_dot
+        A[A1, A2] = 1.0
+        A[A2, A1] = -wa**2
+        A[A2, A2] = -math.sqrt(2) * wa
+        B[A2, 0] = wa**2
+        A[I, A1] = we
+    else:
+        B[I, 0] = we
+    # y_d' = v_d ;  v_d' = -omega_s^2 y_d - 2 zeta_s omega_s v_d + g i
+    A[YD, VD] = 1.0
+    A[VD, YD] = -ws**2
+    A[VD, VD] = -2 * zs * ws
+    A[VD, I] = g
+    # m_1 v' = -k (y - y_d) - c (v - v_d) [- k_2 (y - y_2) - c_2 (v - v_2)] + k_u u
+    m1 = m * (1 - config.higher_mode_mass_ratio) if higher else m
+    A[Y, V] = 1.0
+    A[V, Y] = -k / m1
+    A[V, V] = -c / m1
+    A[V, YD] = k / m1
+    A[V, VD] = c / m1
+    B[V, 1] = ku / m1
+    if higher:
+        m2 = m * config.higher_mode_mass_ratio
+        wh = 2 * math.pi * config.higher_mode_hz
+        k2 = m2 * wh**2
+        c2 = 2 * config.higher_mode_zeta * m2 * wh
+        A[V, Y] -= k2 / m1
+        A[V, V] -= c2 / m1
+        A[V, Y2] = k2 / m1
+        A[V, V2] = c2 / m1
+        # m_2 v_2' = -k_2 (y_2 - y) - c_2 (v_2 - v)
+        A[Y2, V2] = 1.0
+        A[V2, Y2] = -k2 / m2
+        A[V2, V2] = -c2 / m2
+        A[V2, Y] = k2 / m2
+        A[V2, V] = c2 / m2
+    # outputs: the accelerations are the rows of v_d' and v'
+    C = np.vstack([A[VD], A[V]])
+    D = np.vstack([B[VD], B[V]])
+    states = ("shaker_current_v", "base_disp_m", "base_vel_mps", "payload_disp_m", "payload_vel_mps")
+    if higher:
+        states += ("mode_disp_m", "mode_vel_mps")
+    if amp:
+        states += ("shaker_amp_v", "shaker_amp_rate_v_per_s")
+    return StateSpaceModel(A, B, C, D, states, ("shaker_v", "coil_v"), INPUTS)
+
+
+def discrete_model(config: SimConfig) -> StateSpaceModel:
+    """The ZOH discretisation of :func:`continuous_model` at ``config.fs_hz``.
+
+    ``x[k+1] = A_d x[k] + B_d u[k]``, ``y[k] = C x[k] + D u[k]``, where ``u[k]`` is the DAC value
+    acting during sample k (``io_delay_samples`` after it was commanded).
+
+    Parameters
+    ----------
+    config : the bench.
+
+    Returns
+    -------
+    StateSpaceModel
+        The same states, inputs, outputs, ``C`` and ``D`` as the continuous model.
+    """
+    model = continuous_model(config)
+    Ad, Bd = zoh(model.A, model.B, 1.0 / config.fs_hz)
+    return model._replace(A=Ad, B=Bd)
+
+
+def flicker_noise(n: int, fs_hz: float, *, noise_var: float, corner_hz: float, rng: np.random.Generator) -> np.ndarray:
+    """1/f noise whose one-sided PSD is ``(2 noise_var / fs_hz) corner_hz / f``, shape (n,).
+
+    White Gaussian noise shaped in the frequency domain by ``sqrt(corner_hz / f)`` (the DC line
+    set to zero), so at ``f = corner_hz`` it equals the PSD of white noise of variance
+    ``noise_var``.
+    """
+    e = rng.standard_normal(n)
+    E = np.fft.rfft(e)
+    f = np.fft.rfftfreq(n, 1.0 / fs_hz)
+    shape = np.zeros_like(f)
+    shape[1:] = np.sqrt(corner_hz / f[1:])
+    return np.fft.irfft(E * shape, n=n) * math.sqrt(noise_var)
+
+
+def channel_noise(sensor: SensorConfig, n: int, fs_hz: float, rng: np.random.Generator) -> np.ndarray:
+    """Zero-mean noise of one accelerometer: white ``N(0, noise_var)`` [+ flicker], shape (n,).
+
+    The white part is drawn first, so switching flicker on leaves it unchanged; the sensor's
+    ``noise_mean`` is not included.
+
+    Parameters
+    ----------
+    sensor : the accelerometer.
+    n : number of samples.
+    fs_hz : sample rate, Hz (for the flicker spectrum).
+    rng : the generator to draw from.
+    """
+    e = rng.standard_normal(n) * math.sqrt(sensor.noise_var)
+    if sensor.flicker_corner_hz is not None and sensor.noise_var > 0 and n > 1:
+        e = e + flicker_noise(n, fs_hz, noise_var=sensor.noise_var, corner_hz=sensor.flicker_corner_hz, rng=rng)
+    return e
+
+
+def acquisition_randomness(config: SimConfig, acq: int, n: int) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
+    """Every random draw of acquisition number ``acq``, from ``SeedSequence([seed, acq])``.
+
+    Parameters
+    ----------
+    config : the bench.
+    acq : acquisition number (0, 1, ...).
+    n : samples in the acquisition.
+
+    Returns
+    -------
+    noise : input name -> zero-mean sensor noise (n,) (:func:`channel_noise`, one child seed each).
+    lost : the samples lost to the injected dropout (n,) bool, or None without dropout.
+    """
+    kids = np.random.SeedSequence([int(config.seed), acq]).spawn(len(INPUTS) + 1)
+    noise = {name: channel_noise(config.sensors[name], n, config.fs_hz, np.random.default_rng(kids[j]))
+             for j, name in enumerate(INPUTS)}
+    lost = None
+    if config.dropout_prob > 0:
+        rng = np.random.default_rng(kids[len(INPUTS)])
+        n_packets = -(-n // config.dropout_packet_samples)
+        lost_packets = rng.random(n_packets) < config.dropout_prob
+        lost = np.repeat(lost_packets, config.dropout_packet_samples)[:n]
+    return noise, lost
