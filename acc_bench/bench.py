@@ -62,6 +62,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import typing
 from collections.abc import Mapping
 from typing import Any, NamedTuple
 
@@ -78,6 +79,24 @@ OUTPUTS: tuple[str, ...] = ("shaker", "coil")
 def paper_plant() -> Plant:
     """The paper's identified payload (m = 0.76 kg, k = 3.74e4 N/m, c = 9.5 N s/m, k_u = 4.5 N/V)."""
     return Plant(m_kg=0.76, k_n_per_m=3.74e4, c_ns_per_m=9.5, ku_n_per_v=4.5)
+
+
+def _param(default: Any = dataclasses.MISSING, *, factory: Any = dataclasses.MISSING, key: str | None = None,
+           lo: float | None = None, hi: float | None = None, lo_open: bool = False, required: bool = False,
+           unit: str = "", doc: str = "") -> Any:
+    """A bench parameter: its default, and where and how the protocol's ``[sim]`` table sets it.
+
+    Parameters
+    ----------
+    default, factory : the default value (or a zero-argument factory); the only default there is.
+    key : the parameter's dotted key in the ``[sim]`` table (``"shaker.gain_mps2_per_v"``), None
+        when the table does not set it.
+    lo, hi, lo_open : the range a table value must be in (``lo`` excluded when ``lo_open``).
+    required : the key must be given whenever its table is (``higher_mode.hz``).
+    unit, doc : the unit and a description, for error messages and the protocol's documentation.
+    """
+    meta = {"key": key, "lo": lo, "hi": hi, "lo_open": lo_open, "required": required, "unit": unit, "doc": doc}
+    return dataclasses.field(default=default, default_factory=factory, metadata=meta)
 
 
 def _positive(owner: str, name: str, value: Any, *, allow_zero: bool = False) -> None:
@@ -102,11 +121,12 @@ class SensorConfig:
         None for white noise only.
     """
 
-    noise_mean: float = 0.0
-    noise_var: float = 0.0
-    adc_range: float = 100.0
-    adc_bits: int | None = None
-    flicker_corner_hz: float | None = None
+    noise_mean: float = _param(0.0, key="noise_mean", unit="m/s^2", doc="mean of the accelerometer's noise")
+    noise_var: float = _param(0.0, key="noise_var", lo=0.0, unit="(m/s^2)^2",
+                              doc="variance of the accelerometer's noise")
+    adc_range: float = _param(100.0, key="adc_range", lo=0.0, lo_open=True, unit="m/s^2", doc="input clips at +-range")
+    adc_bits: int | None = _param(None, key="adc_bits", lo=4, hi=32, doc="quantisation; omit for none")
+    flicker_corner_hz: float | None = _param(None)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.noise_mean, (int, float)) and math.isfinite(self.noise_mean)):
@@ -156,26 +176,27 @@ class SimConfig:
         demos and for tests that interrupt an acquisition.  The data do not depend on it.
     """
 
-    truth: Plant = dataclasses.field(default_factory=paper_plant)
+    truth: Plant = _param(factory=paper_plant, key="truth", required=True)
     fs_hz: float = 5000.0
-    seed: int = 0
-    shaker_gain_mps2_per_v: float = 2.0
-    shaker_suspension_hz: float = 3.0
-    shaker_suspension_zeta: float = 0.2
-    shaker_electrical_hz: float = 2000.0
-    shaker_amplifier_hz: float | None = 1000.0
-    higher_mode_hz: float | None = None
-    higher_mode_zeta: float = 0.02
-    higher_mode_mass_ratio: float = 0.05
-    sensors: dict[str, SensorConfig] = dataclasses.field(default_factory=dict)
-    io_delay_samples: int = 0
-    dac_range_v: float = 10.0
+    seed: int = _param(0, key="seed", lo=0)
+    shaker_gain_mps2_per_v: float = _param(2.0, key="shaker.gain_mps2_per_v", lo=0.0, lo_open=True, unit="(m/s^2)/V")
+    shaker_suspension_hz: float = _param(3.0, key="shaker.suspension_hz", lo=0.0, lo_open=True, unit="Hz")
+    shaker_suspension_zeta: float = _param(0.2, key="shaker.suspension_zeta", lo=0.0, lo_open=True)
+    shaker_electrical_hz: float = _param(2000.0, key="shaker.electrical_hz", lo=0.0, lo_open=True, unit="Hz")
+    shaker_amplifier_hz: float | None = _param(1000.0, key="shaker.amplifier_hz", lo=0.0, lo_open=True, unit="Hz",
+                                               doc="power amplifier roll-off (2nd-order Butterworth)")
+    higher_mode_hz: float | None = _param(None, key="higher_mode.hz", lo=0.0, lo_open=True, required=True, unit="Hz")
+    higher_mode_zeta: float = _param(0.02, key="higher_mode.zeta", lo=0.0, lo_open=True)
+    higher_mode_mass_ratio: float = _param(0.05, key="higher_mode.mass_ratio", lo=0.0, lo_open=True, hi=0.5)
+    sensors: dict[str, SensorConfig] = _param(factory=dict, key="sensors")
+    io_delay_samples: int = _param(0, key="io_delay_samples", lo=0, hi=10_000, unit="samples")
+    dac_range_v: float = _param(10.0, key="dac_range_v", lo=0.0, lo_open=True, unit="V")
     dropout_prob: float = 0.0
     dropout_packet_samples: int = 50
     stuck_sensor: str | None = None
     stuck_at_s: float = 0.0
     block_s: float = 0.1
-    pace: float = 0.0
+    pace: float = _param(0.0, key="pace", lo=0.0, doc="0: as fast as possible; 1: real time (demos, abort tests)")
 
     def __post_init__(self) -> None:
         if not isinstance(self.truth, Plant):
@@ -225,7 +246,78 @@ class SimConfig:
 
     @property
     def block_samples(self) -> int:
+        """Samples per ``playrec`` block."""
         return max(1, int(round(self.block_s * self.fs_hz)))
+
+    @classmethod
+    def from_table(cls, table: Mapping[str, Any], *, fs_hz: float) -> SimConfig:
+        """The bench a checked ``[sim]`` table describes (see :func:`table_keys`).
+
+        Parameters
+        ----------
+        table : the ``[sim]`` table as nested mappings of plain values, already checked against
+            :func:`table_keys` (the protocol loader does it); an absent key takes the field's default.
+        fs_hz : the sample rate (the protocol's ``bench.fs_hz``).
+
+        The ``[sim.sensors]`` keys set both accelerometers and ``[sim.sensors.<input>]`` overrides
+        one; ``[sim.truth]`` is the true payload.
+        """
+        kwargs: dict[str, Any] = {"fs_hz": fs_hz}
+        for f in dataclasses.fields(cls):
+            key = f.metadata.get("key")
+            if key is None or key in ("truth", "sensors"):
+                continue
+            node: Any = table
+            for part in key.split("."):
+                node = node.get(part, dataclasses.MISSING) if isinstance(node, Mapping) else dataclasses.MISSING
+            if node is not dataclasses.MISSING:
+                kwargs[f.name] = node
+        if "truth" in table:
+            kwargs["truth"] = Plant(**table["truth"])
+        sensors = table.get("sensors", {})
+        common = {k: v for k, v in sensors.items() if k not in INPUTS}
+        kwargs["sensors"] = {name: SensorConfig(**{**common, **sensors.get(name, {})}) for name in INPUTS}
+        return cls(**kwargs)
+
+
+#: The keys of ``[sim.truth]``: every parameter of the true payload, required, finite and > 0.
+_TRUTH_UNITS = {"m_kg": "kg", "k_n_per_m": "N/m", "c_ns_per_m": "N s/m", "ku_n_per_v": "N/V"}
+
+
+def table_keys() -> dict[str, tuple[Any, dict[str, Any]]]:
+    """Every key of the protocol's ``[sim]`` table: dotted key -> (type, metadata).
+
+    A sub-table has the type ``dict``; the metadata holds ``lo``, ``hi``, ``lo_open``, ``unit``,
+    ``doc`` and ``required`` (the key must be given whenever its table is), from the fields of
+    :class:`SimConfig` and :class:`SensorConfig`, the one place they are declared.
+    """
+    table = {"lo": None, "hi": None, "lo_open": False, "required": False, "unit": "", "doc": ""}
+    keys: dict[str, tuple[Any, dict[str, Any]]] = {}
+    hints = typing.get_type_hints(SimConfig)
+    for f in dataclasses.fields(SimConfig):
+        key = f.metadata.get("key")
+        if key is None:
+            continue
+        for depth in range(1, key.count(".") + 1):
+            keys.setdefault(".".join(key.split(".")[:depth]), (dict, table))
+        if key == "truth":
+            keys[key] = (dict, {**table, "required": True})
+            for name, unit in _TRUTH_UNITS.items():
+                keys[f"truth.{name}"] = (float, {**table, "lo": 0.0, "lo_open": True, "required": True, "unit": unit})
+        elif key == "sensors":
+            keys[key] = (dict, table)
+            sensor_hints = typing.get_type_hints(SensorConfig)
+            sensor_keys = {g.metadata["key"]: (sensor_hints[g.name], dict(g.metadata))
+                           for g in dataclasses.fields(SensorConfig) if g.metadata.get("key")}
+            for name, spec in sensor_keys.items():
+                keys[f"sensors.{name}"] = spec
+            for channel in INPUTS:
+                keys[f"sensors.{channel}"] = (dict, {**table, "doc": f"overrides for the {channel} accelerometer"})
+                for name, spec in sensor_keys.items():
+                    keys[f"sensors.{channel}.{name}"] = spec
+        else:
+            keys[key] = (hints[f.name], dict(f.metadata))
+    return keys
 
 
 class StateSpaceModel(NamedTuple):

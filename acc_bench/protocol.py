@@ -27,6 +27,7 @@ import typing
 from pathlib import Path
 from typing import Any, Literal, Mapping, Sequence
 
+from .bench import SimConfig, table_keys
 from .errors import ProtocolError
 
 
@@ -50,68 +51,8 @@ class Bench:
 
 
 # ----------------------------------------------------------------------------- [sim]
-@dataclasses.dataclass(frozen=True)
-class SimTruth:
-    m_kg: float = _f(lo=0.0, lo_open=True, unit="kg")
-    k_n_per_m: float = _f(lo=0.0, lo_open=True, unit="N/m")
-    c_ns_per_m: float = _f(lo=0.0, lo_open=True, unit="N s/m")
-    ku_n_per_v: float = _f(lo=0.0, lo_open=True, unit="N/V")
-
-
-@dataclasses.dataclass(frozen=True)
-class SimShaker:
-    gain_mps2_per_v: float = _f(2.0, lo=0.0, lo_open=True, unit="(m/s^2)/V")
-    suspension_hz: float = _f(3.0, lo=0.0, lo_open=True, unit="Hz")
-    suspension_zeta: float = _f(0.2, lo=0.0, lo_open=True)
-    electrical_hz: float = _f(2000.0, lo=0.0, lo_open=True, unit="Hz")
-    amplifier_hz: float | None = _f(1000.0, lo=0.0, lo_open=True, unit="Hz",
-                                    doc="power amplifier roll-off (2nd-order Butterworth)")
-
-
-@dataclasses.dataclass(frozen=True)
-class SensorOverride:
-    noise_mean: float | None = _f(None, unit="m/s^2")
-    noise_var: float | None = _f(None, lo=0.0, unit="(m/s^2)^2")
-    adc_range: float | None = _f(None, lo=0.0, lo_open=True, unit="m/s^2")
-    adc_bits: int | None = _f(None, lo=4, hi=32)
-
-
-@dataclasses.dataclass(frozen=True)
-class SimSensors:
-    noise_mean: float = _f(0.0, unit="m/s^2", doc="mean of each accelerometer's noise")
-    noise_var: float = _f(0.0, lo=0.0, unit="(m/s^2)^2", doc="variance of each accelerometer's noise")
-    adc_range: float = _f(100.0, lo=0.0, lo_open=True, unit="m/s^2", doc="input clips at +-range")
-    adc_bits: int | None = _f(None, lo=4, hi=32, doc="quantisation; omit for none")
-    base_acc: SensorOverride | None = _f(None, doc="overrides for the base accelerometer")
-    payload_acc: SensorOverride | None = _f(None, doc="overrides for the payload accelerometer")
-
-    def resolved(self, name: Literal["base_acc", "payload_acc"]) -> dict[str, Any]:
-        """The sensor's settings with its overrides applied."""
-        out = {"noise_mean": self.noise_mean, "noise_var": self.noise_var,
-               "adc_range": self.adc_range, "adc_bits": self.adc_bits}
-        over = getattr(self, name)
-        if over is not None:
-            out.update({k: v for k, v in dataclasses.asdict(over).items() if v is not None})
-        return out
-
-
-@dataclasses.dataclass(frozen=True)
-class HigherMode:
-    hz: float = _f(lo=0.0, lo_open=True, unit="Hz")
-    zeta: float = _f(0.02, lo=0.0, lo_open=True)
-    mass_ratio: float = _f(0.05, lo=0.0, lo_open=True, hi=0.5)
-
-
-@dataclasses.dataclass(frozen=True)
-class Sim:
-    truth: SimTruth = _f()
-    seed: int = _f(0, lo=0)
-    io_delay_samples: int = _f(0, lo=0, hi=10_000, unit="samples")
-    dac_range_v: float = _f(10.0, lo=0.0, lo_open=True, unit="V")
-    pace: float = _f(0.0, lo=0.0, doc="0: as fast as possible; 1: real time (demos, abort tests)")
-    shaker: SimShaker = _f(SimShaker())
-    sensors: SimSensors = _f(SimSensors())
-    higher_mode: HigherMode | None = _f(None)
+# The [sim] table is the simulated bench itself: it is read into an acc_bench.bench.SimConfig,
+# whose fields declare the table's keys, defaults, ranges and units (bench.table_keys).
 
 
 # ----------------------------------------------------------------------------- [identify]
@@ -220,7 +161,7 @@ class Protocol:
     name: str = _f()
     bench: Bench = _f()
     description: str = _f("")
-    sim: Sim | None = _f(None)
+    sim: SimConfig | None = _f(None, doc="the simulated bench ([sim], read by _build_sim)")
     identify: Identify = _f(Identify())
     design: Design = _f(Design())
     evaluate: Evaluate = _f(Evaluate())
@@ -364,7 +305,44 @@ def loads(text: str, *, where: str = "<string>", overrides: Sequence[str] = ()) 
     except tomllib.TOMLDecodeError as exc:
         raise ProtocolError(f"{where}: not valid TOML: {exc}") from None
     raw = apply_overrides(raw, overrides)
-    return _build(Protocol, raw, "", where)
+    sim = raw.pop("sim", None)
+    proto = _build(Protocol, raw, "", where)
+    if sim is None:
+        return proto
+    return dataclasses.replace(proto, sim=_build_sim(sim, proto.bench.fs_hz, where))
+
+
+def _build_sim(table: Any, fs_hz: float, where: str) -> SimConfig:
+    """The ``[sim]`` table as the bench it describes, checked key by key like every other table.
+
+    The keys, their types, ranges and units are those of :func:`acc_bench.bench.table_keys`; the
+    sample rate is the protocol's ``bench.fs_hz``.
+    """
+    keys = table_keys()
+
+    def check(node: Any, prefix: str) -> dict[str, Any]:
+        full = f"sim.{prefix}" if prefix else "sim"
+        if not isinstance(node, dict):
+            raise ProtocolError(f"{where}: {full} must be a table, got {type(node).__name__} {node!r}")
+        here = {key.rpartition(".")[2]: (key, tp, meta) for key, (tp, meta) in keys.items()
+                if key.rpartition(".")[0] == prefix}
+        for name in node:
+            if name not in here:
+                raise ProtocolError(f"{where}: unknown key {f'{full}.{name}'!r} (known here: {', '.join(sorted(here))})")
+        out: dict[str, Any] = {}
+        for name, (key, tp, meta) in here.items():
+            if name in node:
+                out[name] = check(node[name], key) if tp is dict else _convert(node[name], tp, f"sim.{key}", where, meta)
+            elif meta["required"]:
+                kind = "table" if tp is dict else _type_name(tp)
+                raise ProtocolError(f"{where}: missing required key {f'sim.{key}'!r} ({kind})")
+        return out
+
+    checked = check(table, "")
+    try:
+        return SimConfig.from_table(checked, fs_hz=fs_hz)
+    except ProtocolError as exc:
+        raise ProtocolError(f"{where}: [sim]: {exc}") from None
 
 
 def load(path: str | Path, *, overrides: Sequence[str] = ()) -> LoadedProtocol:
@@ -415,4 +393,6 @@ def to_dict(obj: Any) -> Any:
         return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, (list, tuple)):
         return [to_dict(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_dict(v) for k, v in obj.items()}
     return obj

@@ -24,9 +24,9 @@ def test_paper_bench_values(paper_protocol):
     t = p.sim.truth
     assert (t.m_kg, t.k_n_per_m, t.c_ns_per_m, t.ku_n_per_v) == (0.76, 3.74e4, 9.5, 4.5)
     s = p.sim.sensors
-    assert (s.noise_mean, s.noise_var) == (-0.0056, 0.0057)
-    assert s.resolved("base_acc")["noise_var"] == 0.0057
-    assert s.resolved("payload_acc")["noise_mean"] == -0.0056
+    assert (s["base_acc"].noise_mean, s["base_acc"].noise_var) == (-0.0056, 0.0057)
+    assert (s["payload_acc"].noise_mean, s["payload_acc"].noise_var) == (-0.0056, 0.0057)
+    assert p.sim.fs_hz == p.bench.fs_hz
 
 
 def test_overrides_are_typed_and_validated(paper_protocol):
@@ -34,8 +34,8 @@ def test_overrides_are_typed_and_validated(paper_protocol):
                                            "sim.sensors.payload_acc.noise_var=0.001"])
     p = lp.protocol
     assert p.sim.truth.k_n_per_m == 4.5e4 and p.sim.seed == 7
-    assert p.sim.sensors.resolved("payload_acc")["noise_var"] == 0.001
-    assert p.sim.sensors.resolved("base_acc")["noise_var"] == 0.0057
+    assert p.sim.sensors["payload_acc"].noise_var == 0.001
+    assert p.sim.sensors["base_acc"].noise_var == 0.0057
     assert lp.overrides == ("sim.truth.k_n_per_m=4.5e4", "sim.seed=7", "sim.sensors.payload_acc.noise_var=0.001")
     # a bare word that is not TOML is a string
     assert P.load(paper_protocol, overrides=["bench.daq=sim"]).protocol.bench.daq == "sim"

@@ -55,7 +55,7 @@ from ..errors import AccBenchError, DataError, DesignError, ProtocolError
 from ..lti import LtiSimulator
 from . import udp_wire as w
 from .base import INPUTS, OVERLOAD_FRACTION
-from ..bench import SimConfig, acquisition_randomness, discrete_model
+from ..bench import SensorConfig, SimConfig, acquisition_randomness, discrete_model
 
 PacingChoice = Literal["lockstep", "realtime", "any"]
 
@@ -1402,12 +1402,13 @@ def sim_config_from(protocol_path: str | os.PathLike | None = None, overrides: S
     ``noise_var``, ``adc_range``, ``adc_bits`` set both sensors; ``k_n_per_m``, ``m_kg``,
     ``c_ns_per_m``, ``ku_n_per_v`` the truth)."""
     if protocol_path is not None:
-        from ..identify import sim_config
-        from ..protocol import load
+        from ..protocol import load  # the protocol sits above the hardware layer: loaded only when asked for
 
-        return sim_config(load(protocol_path, overrides=list(overrides)).protocol)
+        loaded = load(protocol_path, overrides=list(overrides))
+        if loaded.protocol.sim is None:
+            raise ProtocolError(f"{protocol_path}: has no [sim] table to emulate")
+        return loaded.protocol.sim
     from ..plant import Plant
-    from .sim import SensorConfig
 
     fields = {f.name: f for f in dataclasses.fields(SimConfig)}
     kwargs: dict[str, Any] = {}
