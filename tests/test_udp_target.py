@@ -36,15 +36,9 @@ from acc_bench.controller import ACCController
 from acc_bench.daq import udp_wire as w
 from acc_bench.daq.safety import SafeBackend, SafetyLimits
 from acc_bench.daq.sim import SimBench
-from acc_bench.daq.target_emulator import (
-    ControllerSetError,
-    TargetEmulator,
-    controller_from_param_set,
-    controller_param_set,
-    read_log,
-    sim_config_from,
-)
+from acc_bench.daq.emulator import TargetEmulator, read_log, sim_config_from
 from acc_bench.daq.udp import UdpBackend, open_backend
+from acc_bench.daq.udp_params import ControllerSetError, controller_from_param_set, controller_param_set
 from acc_bench.errors import BackendError, DesignError, ProtocolError
 from acc_bench.synthesis import design_from_plant
 
@@ -79,8 +73,8 @@ class Emulator:
 
 
 def launch(log: Path, extra: tuple[str, ...] = (), sets: tuple[str, ...] = SETS) -> Emulator:
-    """Start ``python -m acc_bench.daq.target_emulator --port 0`` and read the port it announces."""
-    args = [sys.executable, "-m", "acc_bench.daq.target_emulator", "--port", "0", "--log", str(log)]
+    """Start ``acc-bench target-emulator --port 0`` and read the port it announces."""
+    args = [sys.executable, "-m", "acc_bench.cli", "target-emulator", "--port", "0", "--log", str(log)]
     for s in sets:
         args += ["--set", s]
     proc = subprocess.Popen(args + list(extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
