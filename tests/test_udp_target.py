@@ -34,11 +34,11 @@ from backend_contract import BackendContract
 from acc_bench.bench import INPUTS, acquisition_randomness, discrete_model
 from acc_bench.controller import ACCController
 from acc_bench.daq import udp_wire as w
+from acc_bench.daq.emulator import TargetEmulator, read_log, sim_config_from
 from acc_bench.daq.safety import SafeBackend, SafetyLimits
 from acc_bench.daq.sim import SimBench
-from acc_bench.daq.emulator import TargetEmulator, read_log, sim_config_from
 from acc_bench.daq.udp import UdpBackend, open_backend
-from acc_bench.daq.udp_params import ControllerSetError, controller_from_param_set, controller_param_set
+from acc_bench.daq.udp_wire import ControllerSetError, controller_from_param_set, controller_param_set
 from acc_bench.errors import BackendError, DesignError, ProtocolError
 from acc_bench.synthesis import design_from_plant
 

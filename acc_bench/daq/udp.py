@@ -16,7 +16,7 @@ logs it, following the host rules H1-H7 of ``docs/udp_protocol.md``:
 * **no sample-by-sample stepping** (H4): in lockstep pacing the host advances the target by
   ``advance_samples`` (default 1792, 64 TLM blocks) per request; in real time it only streams;
 * **parameter upload** (H5): :meth:`load_controller` uploads the controller set of
-  :func:`~acc_bench.daq.udp_params.controller_param_set` in chunks, re-sends what the ACKs
+  :func:`~acc_bench.daq.udp_wire.controller_param_set` in chunks, re-sends what the ACKs
   say is missing, and checks the target's STATUS names the set; closed loop runs on the target
   (:meth:`run_closed_loop`), the host streams the disturbance and records;
 * **drive streaming** (H6): ``playrec`` streams the drive in DRIVE blocks ahead of the target's
@@ -622,7 +622,7 @@ class UdpBackend:
         :class:`~acc_bench.synthesis.Design` or the mapping of ``Design.to_arrays()`` (with the
         backend's ``controller_options`` updated by ``options``), or a ready controller set
         (a mapping with ``acc_set_version``).  The set is checked here first, exactly as the
-        target checks it (:func:`~acc_bench.daq.udp_params.controller_from_param_set`).
+        target checks it (:func:`~acc_bench.daq.udp_wire.controller_from_param_set`).
 
         Raises
         ------
@@ -631,7 +631,7 @@ class UdpBackend:
         """
         from ..controller import ACCController
         from ..synthesis import Design
-        from .udp_params import ControllerSetError, controller_from_param_set, controller_param_set
+        from .udp_wire import ControllerSetError, controller_from_param_set, controller_param_set
 
         self._require_open()
         if isinstance(design, Mapping) and "acc_set_version" in design:

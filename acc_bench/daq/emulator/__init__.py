@@ -8,7 +8,7 @@ as a Speedgoat model or a microcontroller would, with the simulated bench behind
   per acquisition), so an open-loop run through UDP reproduces ``SimBench.playrec`` to the
   float32 rounding of the wire (see :class:`EmulatedPlant`);
 * **closed loop** runs the reference kernel :class:`~acc_bench.controller.ACCController`, built
-  from an uploaded, CRC-checked parameter set (the contract is :mod:`acc_bench.daq.udp_params`),
+  from an uploaded, CRC-checked parameter set (the contract is :mod:`acc_bench.daq.udp_wire.controller_set`),
   one ``step`` per sample;
 * **the target rules** T1-T8: CMD acceptance by session and sequence number, the wall-clock
   watchdog (ramp to zero in ``ramp_ms``, latched until RESET_WATCHDOG), runs with generated or

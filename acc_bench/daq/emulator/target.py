@@ -25,7 +25,7 @@ import numpy as np
 from ...bench import SimConfig
 from ...errors import ProtocolError
 from .. import udp_wire as w
-from ..udp_params import ControllerSetError, controller_from_param_set
+from ..udp_wire import ControllerSetError, controller_from_param_set
 from .log import EmulatorLog
 from .plant import EmulatedPlant
 from .state import DriveBuffer, LoadedSet, Ramp, Run

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import AccBenchError, DataError, DesignError
+from ...errors import AccBenchError, DataError, DesignError
 
 
 class ControllerSetError(DataError):
@@ -168,7 +168,7 @@ def controller_param_set(controller: Any) -> dict[str, np.ndarray]:
       :func:`_design_entries`), from which the emulator rebuilds the very same
       ``ACCController`` and checks it against the kernel entries.
     """
-    from ..controller import ACCController
+    from ...controller import ACCController
 
     if not isinstance(controller, ACCController):
         raise DesignError(f"controller_param_set needs an ACCController, got {type(controller).__name__}")
@@ -213,8 +213,8 @@ def controller_from_param_set(arrays: Mapping[str, np.ndarray], *, fs_hz: float 
     ControllerSetError
         naming the first check that failed.
     """
-    from ..controller import ACCController
-    from ..synthesis import Design
+    from ...controller import ACCController
+    from ...synthesis import Design
 
     version = arrays.get("acc_set_version")
     if version is None:
