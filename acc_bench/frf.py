@@ -53,6 +53,7 @@ from typing import Any, Literal
 import numpy as np
 import scipy.signal
 
+from . import validate
 from .errors import DataError
 from .signals import Excitation
 
@@ -60,6 +61,7 @@ __all__ = [
     "FRF",
     "Estimator",
     "LineSelection",
+    "EXCLUSION_REASONS",
     "welch_frf",
     "periodic_frf",
     "stepped_sine_frf",
@@ -118,37 +120,75 @@ class FRF:
     def n_lines(self) -> int:
         return int(self.freq_hz.shape[0])
 
+    @classmethod
+    def from_arrays(
+        cls,
+        freq_hz: np.ndarray,
+        H: np.ndarray,
+        sigma: np.ndarray,
+        *,
+        coherence: np.ndarray | None = None,
+        excited: np.ndarray | None = None,
+        n_avg: int = 1,
+        estimator: str = "external",
+        meta: dict[str, Any] | None = None,
+    ) -> "FRF":
+        """An FRF from values estimated elsewhere (another tool, a model, a test).
+
+        ``sigma`` (n,) is the standard deviation of the complex H per line; ``coherence``
+        defaults to 1 and ``excited`` to every line; ``rel_error = sigma / (sqrt(2) |H|)``.
+        """
+        H = np.asarray(H, dtype=complex)
+        sigma = np.asarray(sigma, dtype=float)
+        n = H.shape[0] if H.ndim == 1 else -1
+        rel = _safe_div(sigma, math.sqrt(2.0) * np.abs(H)) if sigma.shape == H.shape else sigma
+        return cls(freq_hz=np.asarray(freq_hz, dtype=float), H=H,
+                   coherence=np.ones(n) if coherence is None else coherence, n_avg=int(n_avg), estimator=estimator,
+                   sigma=sigma, rel_error=rel, excited=np.ones(n, dtype=bool) if excited is None else excited,
+                   meta=dict(meta or {}))
+
+
+#: Why a line is left out of a fit, in the order lines are counted (each under its first reason).
+EXCLUSION_REASONS = ("dc", "band", "not_excited", "flagged", "coherence", "mask", "non_finite")
+
 
 @dataclasses.dataclass(frozen=True)
 class LineSelection:
     """Which FRF lines a fit may use, and why the others are left out.
 
-    Each array is (n_lines,) bool; ``mask`` is True for a usable line, the reason arrays are
-    True where that reason excludes the line (a line can have several reasons).
+    Attributes
+    ----------
+    mask : (n_lines,) bool, True for a usable line.
+    reasons : reason -> (n_lines,) bool, True where that reason excludes the line (a line can
+        have several), for each of :data:`EXCLUSION_REASONS`: ``dc`` (f <= 0), ``band``,
+        ``not_excited``, ``flagged``, ``coherence`` (below ``coherence_min``), ``mask`` (left out
+        by the caller), ``non_finite`` (H or sigma NaN or infinite).
+    band_hz : the band, or None.
+    coherence_min : the coherence threshold (0: not applied).
     """
 
     mask: np.ndarray
-    out_of_band: np.ndarray
-    low_coherence: np.ndarray
-    not_excited: np.ndarray
-    non_finite: np.ndarray
+    reasons: dict[str, np.ndarray]
     band_hz: tuple[float, float] | None
     coherence_min: float
 
-    def counts(self) -> dict[str, int]:
-        """Number of lines used and excluded per reason."""
-        return {
-            "used": int(self.mask.sum()),
-            "out_of_band": int(self.out_of_band.sum()),
-            "low_coherence": int(self.low_coherence.sum()),
-            "not_excited": int(self.not_excited.sum()),
-            "non_finite": int(self.non_finite.sum()),
-        }
+    def excluded(self) -> dict[str, int]:
+        """Lines left out per reason, each line counted once, under its first reason."""
+        left = np.ones(self.mask.shape, dtype=bool)
+        out = {}
+        for r in EXCLUSION_REASONS:
+            hit = left & self.reasons[r]
+            out[r] = int(hit.sum())
+            left &= ~hit
+        return out
 
-    def reasons(self, index: int) -> list[str]:
+    def counts(self) -> dict[str, int]:
+        """Lines used, and lines each reason excludes (a line may count under several)."""
+        return {"used": int(self.mask.sum()), **{r: int(self.reasons[r].sum()) for r in EXCLUSION_REASONS}}
+
+    def reasons_of(self, index: int) -> list[str]:
         """The reasons line ``index`` is excluded (empty if it is used)."""
-        return [name for name in ("out_of_band", "low_coherence", "not_excited", "non_finite")
-                if bool(getattr(self, name)[index])]
+        return [r for r in EXCLUSION_REASONS if bool(self.reasons[r][index])]
 
 
 # ----------------------------------------------------------------------------- validation
@@ -177,16 +217,6 @@ def _check_pair(x: Any, y: Any) -> tuple[np.ndarray, np.ndarray]:
     if xa.shape != ya.shape:
         raise DataError(f"x and y must have the same length, got {xa.shape[0]} and {ya.shape[0]}")
     return xa, ya
-
-
-def _check_fs(fs_hz: Any) -> float:
-    try:
-        fs = float(fs_hz)
-    except (TypeError, ValueError):
-        raise DataError(f"fs_hz must be a number, got {fs_hz!r}") from None
-    if not (math.isfinite(fs) and fs > 0):
-        raise DataError(f"fs_hz must be a finite number > 0, got {fs_hz!r}")
-    return fs
 
 
 def _is_int(v: Any) -> bool:
@@ -278,7 +308,7 @@ def welch_frf(
         segments.
     """
     xa, ya = _check_pair(x, y)
-    fs = _check_fs(fs_hz)
+    fs = validate.sample_rate(fs_hz)
     n = xa.shape[0]
     if estimator not in ("H1", "H2", "Hv"):
         raise DataError(f"estimator must be 'H1', 'H2' or 'Hv', got {estimator!r}")
@@ -414,7 +444,7 @@ def periodic_frf(
     H is NaN where ``X_bar`` is exactly zero.
     """
     xa, ya = _check_pair(x, y)
-    fs = _check_fs(fs_hz)
+    fs = validate.sample_rate(fs_hz)
     if not _is_int(period_samples) or period_samples < 2:
         raise DataError(f"period_samples must be an integer >= 2, got {period_samples!r}")
     if not _is_int(n_transient_periods) or n_transient_periods < 0:
@@ -467,7 +497,7 @@ def periodic_frf(
         pmax = np.max(px)
         excited = px > excitation_threshold * pmax if pmax > 0 else np.zeros(n_freq, dtype=bool)
     if band_hz is not None:
-        lo, hi = _check_band(band_hz)
+        lo, hi = validate.band(band_hz)
         excited &= (freq_hz >= lo) & (freq_hz <= hi)
     meta = {
         "fs_hz": fs, "period_samples": N, "n_transient_periods": int(n_transient_periods),
@@ -477,16 +507,6 @@ def periodic_frf(
     }
     return FRF(freq_hz=freq_hz, H=H, coherence=coh, n_avg=P, estimator="periodic", sigma=sigma,
                rel_error=rel, excited=excited, meta=meta)
-
-
-def _check_band(band_hz: Any) -> tuple[float, float]:
-    try:
-        lo, hi = (float(v) for v in band_hz)
-    except (TypeError, ValueError):
-        raise DataError(f"band_hz must be a pair (lo, hi) in Hz, got {band_hz!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo < hi):
-        raise DataError(f"band_hz must satisfy 0 <= lo < hi, got {band_hz!r}")
-    return lo, hi
 
 
 # ----------------------------------------------------------------------------- stepped sine
@@ -578,29 +598,62 @@ def select_lines(
     band_hz: tuple[float, float] | None = None,
     coherence_min: float = 0.0,
     require_excited: bool = True,
+    flagged: np.ndarray | None = None,
+    mask: np.ndarray | None = None,
+    finite_sigma: bool = True,
 ) -> LineSelection:
-    """Lines a fit may use: in band, coherent, excited, with finite H and sigma.
+    """Lines a fit may use: f > 0, in band, excited, not flagged, coherent, kept by ``mask``,
+    with finite H (and sigma).  The one line selection of the package (the fits use it).
 
     Parameters
     ----------
     frf : the estimate.
     band_hz : (lo, hi) Hz, inclusive; None for all lines.
-    coherence_min : lines with ``coherence < coherence_min`` are excluded, in [0, 1].
+    coherence_min : lines with ``coherence < coherence_min`` (or NaN) are excluded, in [0, 1];
+        0 disables the criterion.
     require_excited : exclude lines not marked ``frf.excited``.
+    flagged : (n_lines,) bool, True for lines to leave out (e.g. contaminated by clipping).
+    mask : (n_lines,) bool, False for further lines to leave out.
+    finite_sigma : a non-finite sigma excludes its line (False when the fit ignores sigma).
     """
-    if not (0.0 <= coherence_min <= 1.0):
-        raise DataError(f"coherence_min must lie in [0, 1], got {coherence_min!r}")
-    band = None if band_hz is None else _check_band(band_hz)
+    coherence_min = validate.fraction("coherence_min", coherence_min)
+    band = None if band_hz is None else validate.band(band_hz)
     f = frf.freq_hz
-    out = np.zeros(f.shape, dtype=bool) if band is None else (f < band[0]) | (f > band[1])
-    low = ~(frf.coherence >= coherence_min)
-    not_exc = ~frf.excited if require_excited else np.zeros(f.shape, dtype=bool)
-    bad = ~(np.isfinite(frf.H) & np.isfinite(frf.sigma))
-    mask = ~(out | low | not_exc | bad)
-    for arr in (mask, out, low, not_exc, bad):
+    n = f.shape[0]
+    none = np.zeros(n, dtype=bool)
+
+    def as_mask(value: np.ndarray | None, name: str) -> np.ndarray | None:
+        if value is None:
+            return None
+        arr = np.asarray(value)
+        if arr.shape != (n,):
+            raise DataError(f"{name} must have shape ({n},) like freq_hz, got {arr.shape}")
+        return arr.astype(bool)
+
+    flagged_m, keep_m = as_mask(flagged, "flagged"), as_mask(mask, "mask")
+    if coherence_min > 0:
+        with np.errstate(invalid="ignore"):
+            low = ~(np.isfinite(frf.coherence) & (frf.coherence >= coherence_min))
+    else:
+        low = none
+    bad = ~np.isfinite(frf.H)
+    if finite_sigma:
+        bad = bad | ~np.isfinite(frf.sigma)
+    reasons = {
+        "dc": f <= 0,
+        "band": none if band is None else (f < band[0]) | (f > band[1]),
+        "not_excited": ~frf.excited if require_excited else none,
+        "flagged": none if flagged_m is None else flagged_m,
+        "coherence": low,
+        "mask": none if keep_m is None else ~keep_m,
+        "non_finite": bad,
+    }
+    use = np.ones(n, dtype=bool)
+    for arr in reasons.values():
+        use &= ~arr
+    for arr in (use, *reasons.values()):
         arr.flags.writeable = False
-    return LineSelection(mask=mask, out_of_band=out, low_coherence=low, not_excited=not_exc,
-                         non_finite=bad, band_hz=band, coherence_min=float(coherence_min))
+    return LineSelection(mask=use, reasons=reasons, band_hz=band, coherence_min=coherence_min)
 
 
 def confidence_radius(frf: FRF, *, level: float = 0.95) -> np.ndarray:

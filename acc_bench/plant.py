@@ -138,6 +138,15 @@ class Plant:
         return self.ku_n_per_v * self.G_fa(freq_hz)
 
 
+def paper_plant() -> Plant:
+    """The paper's identified payload (Sec. 5.2), from ``data/paper_plant.toml``
+    (:func:`acc_bench.constants.paper`): m = 0.76 kg, k = 3.74e4 N/m, c = 9.5 N s/m, k_u = 4.5 N/V."""
+    from .constants import paper
+
+    c = paper()
+    return Plant(m_kg=c.m_kg, k_n_per_m=c.k_n_per_m, c_ns_per_m=c.c_ns_per_m, ku_n_per_v=c.ku_n_per_v)
+
+
 def zoh(A: np.ndarray, B: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order-hold discretisation: ``A_d = expm(A dt)``, ``B_d = int_0^dt expm(A t) dt B``.
 

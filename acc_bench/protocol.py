@@ -27,7 +27,9 @@ import typing
 from pathlib import Path
 from typing import Any, Literal, Mapping, Sequence
 
+from . import validate
 from .bench import SimConfig, table_keys
+from .constants import DEFAULT_KALMAN_Q
 from .errors import ProtocolError
 
 
@@ -42,9 +44,9 @@ def _f(default: Any = dataclasses.MISSING, *, lo: float | None = None, hi: float
 
 # ----------------------------------------------------------------------------- [bench]
 @dataclasses.dataclass(frozen=True)
-class Bench:
+class BenchSpec:
     m_kg: float = _f(lo=0.0, lo_open=True, unit="kg", doc="weighed payload mass, known to the fit")
-    fs_hz: float = _f(5000.0, lo=100.0, hi=200_000.0, unit="Hz", doc="sample and control rate")
+    fs_hz: float = _f(lo=100.0, hi=200_000.0, unit="Hz", doc="sample and control rate (required: no default rate)")
     daq: str = _f("sim", doc="backend URL: sim, udp://HOST:PORT, audio:DEVICE, ni:DEVICE")
     daq_options: dict[str, Any] = _f({}, doc="options for the real backend (calibration, channel map, "
                                            "gRPC target, ...), checked by the backend's own config")
@@ -57,7 +59,7 @@ class Bench:
 
 # ----------------------------------------------------------------------------- [identify]
 @dataclasses.dataclass(frozen=True)
-class Excitation:
+class ExcitationSpec:
     kind: Literal["log_sweep", "linear_sweep", "schroeder_multisine", "random_multisine",
                   "random", "stepped_sine"] = _f("log_sweep")
     f_start_hz: float = _f(10.0, lo=0.0, lo_open=True, unit="Hz")
@@ -77,12 +79,12 @@ class Excitation:
 
 
 @dataclasses.dataclass(frozen=True)
-class NoiseRecord:
+class NoiseSpec:
     duration_s: float = _f(20.0, lo=0.1, unit="s")
 
 
 @dataclasses.dataclass(frozen=True)
-class FrfOptions:
+class FrfSpec:
     estimator: Literal["periodic", "H1", "H2", "Hv"] = _f("periodic")
     nperseg: int = _f(8192, lo=16)
     overlap: float = _f(0.5, lo=0.0, hi=0.95)
@@ -90,7 +92,7 @@ class FrfOptions:
 
 
 @dataclasses.dataclass(frozen=True)
-class FitOptions:
+class FitSpec:
     band_hz: list[float] = _f([10.0, 100.0], unit="Hz")
     coherence_min: float = _f(0.9, lo=0.0, hi=1.0)
     secondary_model: Literal["zoh", "continuous"] = _f("zoh")
@@ -98,17 +100,17 @@ class FitOptions:
 
 
 @dataclasses.dataclass(frozen=True)
-class Identify:
-    primary: Excitation = _f(Excitation())
-    secondary: Excitation = _f(Excitation(kind="random_multisine", amplitude_v=0.2, period_s=2.0))
-    noise: NoiseRecord = _f(NoiseRecord())
-    frf: FrfOptions = _f(FrfOptions())
-    fit: FitOptions = _f(FitOptions())
+class IdentifySpec:
+    primary: ExcitationSpec = _f(ExcitationSpec())
+    secondary: ExcitationSpec = _f(ExcitationSpec(kind="random_multisine", amplitude_v=0.2, period_s=2.0))
+    noise: NoiseSpec = _f(NoiseSpec())
+    frf: FrfSpec = _f(FrfSpec())
+    fit: FitSpec = _f(FitSpec())
 
 
 # ----------------------------------------------------------------------------- [design]
 @dataclasses.dataclass(frozen=True)
-class Design:
+class DesignSpec:
     alpha_rad_s: float = _f(2 * 2 * math.pi, lo=0.0, lo_open=True, unit="rad/s",
                             doc="weak-integrator corner (paper: 2*2*pi)")
     n: int = _f(2, lo=0, hi=8, doc="weak-integrator order (paper: 2)")
@@ -118,7 +120,7 @@ class Design:
     lqr_q: list[float] = _f([1000.0, 1000.0], doc="diagonal of Q_l (paper: 1000, 1000)")
     lqr_r: float = _f(1.0, lo=0.0, lo_open=True, doc="R_l (paper: 1)")
     lqr_form: Literal["continuous", "discrete"] = _f("continuous")
-    kalman_q: float = _f(1e-3, lo=0.0, lo_open=True, doc="Q = q I (paper: 1e-3, 1e-6)")
+    kalman_q: float = _f(DEFAULT_KALMAN_Q, lo=0.0, lo_open=True, doc="Q = q I (paper: 1e-3, 1e-6 in simulation, 5e-5 on the rig)")
     kalman_r: float | None = _f(None, lo=0.0, lo_open=True, unit="(m/s^2)^2",
                                 doc="R; omit to take it from the noise stage")
     observer_input: Literal["feedback", "full"] = _f("feedback")
@@ -128,7 +130,7 @@ class Design:
 
 # ----------------------------------------------------------------------------- [evaluate]
 @dataclasses.dataclass(frozen=True)
-class Thresholds:
+class ThresholdsSpec:
     """Optional pass/fail limits; ``evaluate`` exits non-zero when one fails."""
 
     min_resonance_reduction_db: float | None = _f(None, unit="dB", doc="every controlled configuration")
@@ -138,16 +140,16 @@ class Thresholds:
 
 
 @dataclasses.dataclass(frozen=True)
-class Evaluate:
-    sweep: Excitation = _f(Excitation(amplitude_v=1.0, period_s=4.0, n_periods=5))
+class EvaluateSpec:
+    sweep: ExcitationSpec = _f(ExcitationSpec(amplitude_v=1.0, period_s=4.0, n_periods=5))
     configurations: list[str] = _f(["passive", "feedforward", "model_based", "proposed"])
     u_max_v: float = _f(10.0, lo=0.0, lo_open=True, unit="V", doc="voice-coil voltage saturation")
-    thresholds: Thresholds = _f(Thresholds())
+    thresholds: ThresholdsSpec = _f(ThresholdsSpec())
 
 
 # ----------------------------------------------------------------------------- [safety]
 @dataclasses.dataclass(frozen=True)
-class Safety:
+class SafetySpec:
     volt_max_v: float = _f(5.0, lo=0.0, lo_open=True, unit="V")
     rms_max_v: float = _f(3.0, lo=0.0, lo_open=True, unit="V")
     slew_max_v_per_s: float = _f(5000.0, lo=0.0, lo_open=True, unit="V/s")
@@ -159,13 +161,13 @@ class Safety:
 @dataclasses.dataclass(frozen=True)
 class Protocol:
     name: str = _f()
-    bench: Bench = _f()
+    bench: BenchSpec = _f()
     description: str = _f("")
     sim: SimConfig | None = _f(None, doc="the simulated bench ([sim], read by _build_sim)")
-    identify: Identify = _f(Identify())
-    design: Design = _f(Design())
-    evaluate: Evaluate = _f(Evaluate())
-    safety: Safety = _f(Safety())
+    identify: IdentifySpec = _f(IdentifySpec())
+    design: DesignSpec = _f(DesignSpec())
+    evaluate: EvaluateSpec = _f(EvaluateSpec())
+    safety: SafetySpec = _f(SafetySpec())
 
 
 # ============================================================================= loading
@@ -363,20 +365,16 @@ def load(path: str | Path, *, overrides: Sequence[str] = ()) -> LoadedProtocol:
 
 def _check_consistency(p: Protocol, where: str) -> None:
     """Cross-field checks the per-field ranges cannot express."""
-    nyq = p.bench.fs_hz / 2
+    fs = p.bench.fs_hz
     for label, exc in (("identify.primary", p.identify.primary), ("identify.secondary", p.identify.secondary),
                        ("evaluate.sweep", p.evaluate.sweep)):
         if not exc.f_start_hz < exc.f_stop_hz:
             raise ProtocolError(f"{where}: {label}.f_start_hz must be below f_stop_hz "
                                 f"({exc.f_start_hz:g} >= {exc.f_stop_hz:g})")
-        if exc.f_stop_hz >= nyq:
-            raise ProtocolError(f"{where}: {label}.f_stop_hz = {exc.f_stop_hz:g} Hz must be below "
-                                f"the Nyquist frequency {nyq:g} Hz")
+        validate.below_nyquist(f"{where}: {label}.f_stop_hz", exc.f_stop_hz, fs, error=ProtocolError)
         if exc.n_transient_periods >= exc.n_periods and exc.kind not in ("random", "stepped_sine"):
             raise ProtocolError(f"{where}: {label}.n_transient_periods must be below n_periods")
-    band = p.identify.fit.band_hz
-    if len(band) != 2 or not (0 <= band[0] < band[1]):
-        raise ProtocolError(f"{where}: identify.fit.band_hz must be [lo, hi] with 0 <= lo < hi")
+    validate.band(p.identify.fit.band_hz, name=f"{where}: identify.fit.band_hz", fs_hz=fs, error=ProtocolError)
     if len(p.design.lqr_q) != 2 or min(p.design.lqr_q) < 0:
         raise ProtocolError(f"{where}: design.lqr_q must be two numbers >= 0 (diagonal of Q_l)")
     if p.bench.daq == "sim" and p.sim is None:

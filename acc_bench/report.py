@@ -12,8 +12,19 @@ import base64
 import dataclasses
 import datetime as _dt
 import html
+import json
 from pathlib import Path
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
+
+import numpy as np
+
+from .constants import PAPER_CLAIMS
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .metrics import Evaluation, ThresholdCheck
+    from .studies import EstimatorStudy
+    from .protocol import Protocol
+    from .stages.evaluate import EvalOptions
 
 CSS = """
 :root { --fg: #1d2330; --muted: #5b6475; --line: #d9dee7; --accent: #1f5fa8; --bg-alt: #f5f7fa; }
@@ -135,3 +146,158 @@ def fmt(value: Any, spec: str = ".4g", unit: str = "") -> str:
     if v in (float("inf"), float("-inf")):
         return "inf" if v > 0 else "-inf"
     return f"{v:{spec}}" + (f" {unit}" if unit else "")
+
+
+# ----------------------------------------------------------------------------- the evaluation report
+def write_evaluation_report(path: Path, p: Protocol, evaluation: Evaluation, checks: Sequence[ThresholdCheck],
+                            study: EstimatorStudy | None, opts: EvalOptions, outdir: Path) -> Path:
+    """The HTML report (figures embedded), its PNGs and the metrics CSV in ``outdir``."""
+    from .plots import evaluate as plots_eval
+    from .plots.evaluate import configuration_label
+    from .stages import identify as ident
+    from .stages.evaluate import write_metrics_csv
+    from .stages.synthesize import summary as design_summary
+    from .stages.synthesize import write_bode
+    from .store import design as store_design
+    from .store import fit as store_fit
+    from .store import runfile as rf
+
+    outdir.mkdir(parents=True, exist_ok=True)
+    root = rf.read_attrs(path)
+    prov = rf.read_attrs(path, "provenance")
+    proto_attrs = rf.read_attrs(path, "protocol")
+    design = store_design.read_design(path)
+    sections: list[Section] = []
+
+    # --- summary
+    def metric(name: str, field: str) -> float | None:
+        try:
+            return getattr(evaluation.metric(name), field)
+        except KeyError:
+            return None
+
+    red_p, red_m = metric("proposed", "reduction_resonance_db"), metric("model_based", "reduction_resonance_db")
+    imp = metric("proposed", "improvement_30_65_vs_model_based_db")
+    summary_rows = [
+        ["resonance reduction, proposed ACC (Kalman)", fmt(red_p, ".1f", "dB"), f"about {PAPER_CLAIMS['reduction_proposed_db']} dB"],
+        ["resonance reduction, model-based ACC (Luenberger)", fmt(red_m, ".1f", "dB"), f"about {PAPER_CLAIMS['reduction_model_based_db']} dB"],
+        ["proposed better than model-based, mean over 30-65 Hz", fmt(imp, ".1f", "dB"), f"more than {PAPER_CLAIMS['improvement_30_65_db']} dB"],
+    ]
+    sections.append(Section("Summary", paragraphs=[
+        f"Closed-loop transmissibility of the {p.name!r} bench ({root.get('backend')} backend) at "
+        f"{p.bench.fs_hz:g} Hz, the controller designed on the identified model"
+        + (f" with k and c scaled by {1 - opts.model_error:g}" if opts.model_error else "")
+        + f", {'with' if evaluation.noise else 'without'} sensor noise. Resonance of the identified model: "
+        f"{evaluation.resonance_hz:.2f} Hz."],
+        blocks=[Table(["quantity", "this run", "paper (experiment, section 5.4)"], summary_rows, text_cols=(0, 2))]))
+
+    # --- provenance
+    prov_rows = [
+        ["protocol", f"{p.name} ({proto_attrs.get('path')})"], ["protocol sha256", proto_attrs.get("sha256", "")],
+        ["overrides", ", ".join(json.loads(proto_attrs.get("overrides", "[]"))) or "none"],
+        ["run id", root.get("run_id", "")], ["created", root.get("created_utc", "")],
+        ["backend", root.get("backend", "")], ["seed", str(root.get("seed", "-"))],
+        ["acc-bench", root.get("acc_bench_version", "")],
+        ["Python / NumPy / SciPy / python-control / h5py", " / ".join(str(prov.get(k, "?")) for k in ("python", "numpy", "scipy", "control", "h5py"))],
+        ["platform", prov.get("platform", "")],
+    ]
+    sections.append(Section("Provenance", blocks=[Table(["item", "value"], prov_rows, text_cols=(0, 1))]))
+
+    # --- identification
+    if store_fit.has_fit(path):
+        s = ident.summary(path)
+        truth = s.get("truth") or {}
+        rows = []
+        for label, key, unit in (("k", "k_n_per_m", "N/m"), ("c", "c_ns_per_m", "N s/m"), ("k_u", "ku_n_per_v", "N/V"),
+                                 ("f_n", "fn_hz", "Hz"), ("zeta", "zeta", "-"), ("noise mean", "noise_mean", "m/s^2"),
+                                 ("noise variance", "noise_var", "(m/s^2)^2")):
+            q = s.get(key)
+            if not q:
+                continue
+            ci = q.get("ci95", [None, None])
+            t = truth.get(key)
+            if key in ("noise_mean", "noise_var"):
+                sens = truth.get("sensors")
+                sens = json.loads(sens) if isinstance(sens, str) else sens
+                t = (sens or {}).get("payload_acc", {}).get(key)
+            rows.append([f"{label} [{unit}]", fmt(q["value"], ".6g"), fmt(q.get("stderr"), ".2g"),
+                         f"{fmt(ci[0], '.6g')} .. {fmt(ci[1], '.6g')}", fmt(t, ".6g") if t is not None else "-"])
+        fit = s.get("fit", {})
+        figs = ident.write_figures(path, p, outdir)
+        captions = {"frf_primary.png": "Primary channel FRF (base to payload acceleration) with the joint fit, its 95 % band and the coherence.",
+                    "frf_secondary.png": "Secondary channel FRF (coil volts to payload acceleration) with the fit and coherence.",
+                    "noise_base_acc.png": "Base accelerometer noise: record, histogram with the fitted normal, PSD.",
+                    "noise_payload_acc.png": "Payload accelerometer noise: record, histogram with the fitted normal, PSD; R for the Kalman filter."}
+        sections.append(Section("Identification", paragraphs=[
+            f"Joint weighted fit of both channels ({fit.get('n_lines_used')} lines, reduced chi-square "
+            f"{fmt(fit.get('chi2_red'), '.3g')}, expected {fmt(fit.get('chi2_red_expected'), '.3g')} for weights "
+            f"estimated from the periods); m = {p.bench.m_kg:g} kg known. Intervals are 95 %."],
+            blocks=[Table(["quantity", "value", "std. error", "95 % interval", "truth (simulated bench)"], rows)]
+            + [Figure(f, captions.get(f.name, f.name)) for f in figs]))
+
+    # --- designs
+    ds = design_summary(design)
+    bode = write_bode(design, outdir)
+    drows = [["LQR gains k1, k2", f"{ds['k1']:.5g} V/m, {ds['k2']:.5g} V/(m/s)", "Q_l = diag" + str(tuple(ds["lqr"]["Q_l"])) + f", R_l = {ds['lqr']['R_l']:g}"],
+             ["Kalman gain (current estimate)", ", ".join(f"{v:.4e}" for v in ds["kalman"]["K_filter"]), f"Q = {np.diag(design.kalman.Q)[0]:.3g} I, R = {ds['kalman']['R']:.4g}"],
+             ["Luenberger gain", ", ".join(f"{v:.4e}" for v in ds["luenberger"]["K_filter"]), f"poles {ds['luenberger']['speed_factor']:g}x the LQR loop's speed, zeta {ds['luenberger']['zeta']:g}"],
+             ["feedforward", f"alpha = {ds['feedforward']['alpha_rad_s']:.4g} rad/s, n = {ds['feedforward']['n']}", f"{ds['feedforward']['method']} discretisation"],
+             ["tracking differentiator", f"r = {ds['td']['r']:.3g}, h0 = {ds['td']['h0_s']:.3g} s", "linear regime for bench signals"]]
+    srows = [[f"{r['observer']} ACC", "yes" if r["stable"] else "no", f"{r['spectral_radius']:.6f}",
+              fmt(r["gain_margin_db"], ".1f", "dB"), fmt(r["phase_margin_deg"], ".1f", "deg"), fmt(r["modulus_margin"], ".3f")]
+             for r in ds["stability"]]
+    sections.append(Section("Controller designs", blocks=[
+        Table(["part", "value", "settings"], drows, text_cols=(0, 1, 2)),
+        Table(["closed loop (on the model)", "stable", "spectral radius", "gain margin", "phase margin", "modulus margin"], srows),
+        Figure(bode, "Bode plots of the feedforward, the feedback controllers and the loop gains, margins marked.")]))
+
+    # --- transmissibility and metrics
+    fig = plots_eval.plot_transmissibility(evaluation)
+    ftr = outdir / "transmissibility.png"
+    fig.savefig(ftr, dpi=110)
+    fig = plots_eval.plot_metrics(evaluation)
+    fme = outdir / "metrics.png"
+    fig.savefig(fme, dpi=110)
+    mrows = []
+    for m in evaluation.metrics:
+        mrows.append([configuration_label(m.name), fmt(m.T_resonance_db, ".1f"), fmt(m.reduction_resonance_db, ".1f"),
+                      fmt(m.mean_db_30_65, ".1f"), fmt(m.mean_db_10_100, ".1f"), fmt(m.rms_reduction_db, ".1f"),
+                      f"{fmt(m.peak_db, '.1f')} @ {fmt(m.peak_hz, '.1f')}", fmt(m.gain_margin_db, ".1f"),
+                      fmt(m.phase_margin_deg, ".1f"), fmt(m.agreement_max_db, ".2f")])
+    csv_path = write_metrics_csv(outdir / "metrics.csv", evaluation)
+    blocks: list[Any] = [
+        Figure(ftr, "Closed-loop transmissibility measured by the sweep (solid) and predicted from the designs and "
+                      "the true bench (dashed), with the coherence of the measurement."),
+        Table(["configuration", "T at f_n [dB]", "reduction [dB]", "mean 30-65 Hz [dB]", "mean 10-100 Hz [dB]",
+                 "RMS reduction [dB]", "peak [dB @ Hz]", "gain margin [dB]", "phase margin [deg]",
+                 "measured - predicted, max [dB]"], mrows,
+                caption=f"Metrics per configuration (also in {csv_path.name}). 'measured - predicted' is over "
+                        "10-100 Hz where the coherence exceeds 0.95."),
+        Figure(fme, "Resonance reduction against passive and mean transmissibility per band."),
+    ]
+    if checks:
+        blocks.append(Table(["configuration", "metric", "value", "threshold", "result"],
+                              [[configuration_label(c.configuration), c.metric, fmt(c.value, ".2f"), f"{c.kind} {fmt(c.limit, '.2f')}",
+                                "pass" if c.passed else "fail"]
+                               for c in checks], caption="Pass/fail thresholds from the protocol."))
+    sections.append(Section("Closed-loop transmissibility", blocks=blocks))
+
+    if study is not None:
+        fig = plots_eval.plot_estimator_study(study)
+        fst = outdir / "estimator_study.png"
+        fig.savefig(fst, dpi=110)
+        rows = [[f"{r.freq_hz:g}", f"{100 * r.model_error:g} %", r.estimator, f"{100 * r.e_acc:.2f}",
+                 f"{100 * r.e_vel:.2f}", f"{100 * r.e_disp:.2f}"] for r in study.rows]
+        sections.append(Section("Kalman-filter tolerance study", paragraphs=[
+            f"{study.amplitude_v:g} V sines into the voice coil, no base motion; normalised RMS error (Eq. 37) of the "
+            f"estimated payload acceleration, velocity and displacement, accelerometer noise variance "
+            f"{study.noise_var:g} (m/s^2)^2."],
+            blocks=[Figure(fst, "Normalised RMS estimation errors per estimator and model error (the paper's Fig. 4)."),
+                    Table(["f [Hz]", "model error", "estimator", "acceleration [%]", "velocity [%]", "displacement [%]"], rows)]))
+
+    page = render(f"acc-bench report: {p.name}", f"run file {path}", sections,
+                    footer=f"acc-bench {root.get('acc_bench_version')}; run {root.get('run_id')}.")
+    out = outdir / "report.html"
+    out.write_text(page, encoding="utf-8")
+    return out
+

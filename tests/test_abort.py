@@ -9,7 +9,7 @@ import subprocess
 import sys
 import time
 
-from acc_bench import runfile as rf
+from acc_bench.store import runfile as rf
 from conftest import PAPER_PROTOCOL, ROOT
 
 

@@ -8,7 +8,7 @@ import shutil
 import h5py
 import pytest
 
-from acc_bench import runfile as rf
+from acc_bench.store import runfile as rf
 from acc_bench.cli import main
 from acc_bench.errors import ExitStatus
 from conftest import PAPER_PROTOCOL

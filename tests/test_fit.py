@@ -16,6 +16,8 @@ import scipy.stats
 
 from acc_bench import fit
 from acc_bench.errors import DataError
+from acc_bench.fit.models import _Context, _secondary
+from acc_bench.frf import FRF
 from acc_bench.plant import Plant
 
 M_KG = 0.76
@@ -30,6 +32,11 @@ def noisy(H: np.ndarray, sigma: np.ndarray, rng: np.random.Generator) -> np.ndar
     """H + circular complex Gaussian noise with E|e|^2 = sigma^2."""
     e = rng.standard_normal(H.size) + 1j * rng.standard_normal(H.size)
     return H + sigma / math.sqrt(2) * e
+
+
+def frf_of(f: np.ndarray, H: np.ndarray, sigma: np.ndarray | None = None) -> FRF:
+    """An FRF record of synthetic data (sigma None: unknown, unit placeholders)."""
+    return FRF.from_arrays(f, H, np.ones(np.shape(f)) if sigma is None else sigma, estimator="synthetic")
 
 
 def grid(fn: float, n: int = 240) -> np.ndarray:
@@ -74,16 +81,16 @@ def test_zoh_model_matches_python_control_c2d():
 @pytest.mark.parametrize("model", ["zoh", "continuous"])
 def test_secondary_jacobian_matches_finite_differences(model):
     # the zoh sensitivities come from an augmented discretisation; check them numerically
-    ctx = fit._Context(m_kg=M_KG, fs_hz=FS_HZ, delay_samples=1.5, model=model)
+    ctx = _Context(m_kg=M_KG, fs_hz=FS_HZ, delay_samples=1.5, model=model)
     f = np.linspace(5, 400, 60)
     theta = np.array([PAPER.k_n_per_m, PAPER.c_ns_per_m, 4.5])
-    G, dG = fit._secondary(f, ctx, theta, jac=True)
+    G, dG = _secondary(f, ctx, theta, jac=True)
     for j in range(3):
         h = 1e-5 * theta[j]
         up, dn = theta.copy(), theta.copy()
         up[j] += h
         dn[j] -= h
-        fd = (fit._secondary(f, ctx, up, jac=False)[0] - fit._secondary(f, ctx, dn, jac=False)[0]) / (2 * h)
+        fd = (_secondary(f, ctx, up, jac=False)[0] - _secondary(f, ctx, dn, jac=False)[0]) / (2 * h)
         scale = np.max(np.abs(dG[:, j]))
         # central differences: truncation ~h^2 ~ 1e-10, rounding ~1e-16/1e-5; 1e-7 of the column scale
         assert np.max(np.abs(fd - dG[:, j])) < 1e-7 * scale, j
@@ -119,7 +126,7 @@ def test_primary_exact_data(fn, zeta):
     p = Plant.from_modal(m_kg=M_KG, fn_hz=fn, zeta=zeta)
     f = grid(fn)
     H = p.G_aa(f)
-    res = fit.fit_primary(f, H, primary_sigma(H), m_kg=M_KG)
+    res = fit.fit_primary(frf_of(f, H, primary_sigma(H)), m_kg=M_KG)
     truth = np.array([p.k_n_per_m, p.c_ns_per_m])
     # noise-free data: only the optimiser's tolerance (1e-12) remains
     assert np.max(np.abs(res.values / truth - 1)) < 1e-8, res.values / truth - 1
@@ -134,12 +141,11 @@ def test_secondary_and_joint_exact_data_zoh_with_delay():
     Hs = secondary_H(PAPER, f)
     sp, ss = primary_sigma(Hp), 0.02 * np.abs(Hs) + 0.01
     sec = fit.fit_secondary(
-        f, Hs, ss, m_kg=M_KG, k_n_per_m=PAPER.k_n_per_m, c_ns_per_m=PAPER.c_ns_per_m,
-        fs_hz=FS_HZ, delay_samples=DELAY, model="zoh",
-    )
+        frf_of(f, Hs, ss), m_kg=M_KG, k_n_per_m=PAPER.k_n_per_m, c_ns_per_m=PAPER.c_ns_per_m,
+        fs_hz=FS_HZ, delay_samples=DELAY, model="zoh")
     assert abs(sec.value("ku_n_per_v") / 4.5 - 1) < 1e-8  # exact data
     assert sec.fitted == ("ku_n_per_v",) and sec.stderr[0] == 0.0  # k fixed, no covariance given
-    joint = fit.fit_joint(primary=(f, Hp, sp), secondary=(f, Hs, ss), m_kg=M_KG, fs_hz=FS_HZ, delay_samples=DELAY)
+    joint = fit.fit_joint(frf_of(f, Hp, sp), frf_of(f, Hs, ss), m_kg=M_KG, fs_hz=FS_HZ, delay_samples=DELAY)
     truth = np.array([PAPER.k_n_per_m, PAPER.c_ns_per_m, 4.5])
     assert np.max(np.abs(joint.values / truth - 1)) < 1e-8, joint.values / truth - 1
     plant = joint.plant()
@@ -152,18 +158,17 @@ def test_poor_start_is_recovered():
     H = PAPER.G_aa(f)
     sigma = primary_sigma(H)
     Hn = noisy(H, sigma, rng)
-    ref = fit.fit_primary(f, Hn, sigma, m_kg=M_KG)
+    ref = fit.fit_primary(frf_of(f, Hn, sigma), m_kg=M_KG)
     for x0 in [(PAPER.k_n_per_m * 30, PAPER.c_ns_per_m * 0.01), (PAPER.k_n_per_m / 50, PAPER.c_ns_per_m * 100)]:
-        res = fit.fit_primary(f, Hn, sigma, m_kg=M_KG, x0=x0)
+        res = fit.fit_primary(frf_of(f, Hn, sigma), m_kg=M_KG, x0=x0)
         # the same minimum as from the data-based start (optimiser tolerance 1e-12)
         assert np.max(np.abs(res.values / ref.values - 1)) < 1e-7, (x0, res.values, ref.values)
     # and the joint fit from a start 30x, 1/100x and 100x off
     Hs = secondary_H(PAPER, f)
     ss = 0.02 * np.abs(Hs) + 0.01
     joint = fit.fit_joint(
-        primary=(f, Hn, sigma), secondary=(f, noisy(Hs, ss, rng), ss), m_kg=M_KG, fs_hz=FS_HZ,
-        delay_samples=DELAY, x0=(PAPER.k_n_per_m * 30, PAPER.c_ns_per_m * 0.01, 450.0),
-    )
+        frf_of(f, Hn, sigma), frf_of(f, noisy(Hs, ss, rng), ss), m_kg=M_KG, fs_hz=FS_HZ,
+        delay_samples=DELAY, x0=(PAPER.k_n_per_m * 30, PAPER.c_ns_per_m * 0.01, 450.0))
     truth = np.array([PAPER.k_n_per_m, PAPER.c_ns_per_m, 4.5])
     assert np.all(np.abs(joint.values - truth) < 5 * joint.stderr), (joint.values - truth) / joint.stderr  # 5 sigma
 
@@ -173,7 +178,7 @@ def test_resonance_outside_band_still_fits():
     p = Plant.from_modal(m_kg=M_KG, fn_hz=12.0, zeta=0.03)
     f = np.linspace(30, 150, 200)
     H = p.G_aa(f)
-    res = fit.fit_primary(f, H, primary_sigma(H), m_kg=M_KG)
+    res = fit.fit_primary(frf_of(f, H, primary_sigma(H)), m_kg=M_KG)
     assert np.max(np.abs(res.values / [p.k_n_per_m, p.c_ns_per_m] - 1)) < 1e-6  # exact data
 
 
@@ -191,7 +196,7 @@ def test_primary_interval_coverage_and_derived_stderr():
         hits = {"k_n_per_m": 0, "c_ns_per_m": 0}
         est_fn, est_z, se_fn, se_z = [], [], [], []
         for _ in range(N_DRAWS):
-            res = fit.fit_primary(f, noisy(H, sigma, rng), sigma, m_kg=M_KG)
+            res = fit.fit_primary(frf_of(f, noisy(H, sigma, rng), sigma), m_kg=M_KG)
             hits["k_n_per_m"] += covered(res, "k_n_per_m", p.k_n_per_m)
             hits["c_ns_per_m"] += covered(res, "c_ns_per_m", p.c_ns_per_m)
             lo, hi = res.diagnostics["chi2_red_range95"]
@@ -258,12 +263,11 @@ def test_secondary_ku_coverage_zoh_delay():
         for _ in range(N_DRAWS):
             Hs_n = noisy(Hs, ss, rng)
             sec = fit.fit_secondary(
-                f, Hs_n, ss, m_kg=M_KG, k_n_per_m=p.k_n_per_m, c_ns_per_m=p.c_ns_per_m,
-                fs_hz=FS_HZ, delay_samples=DELAY, model="zoh",
-            )
+                frf_of(f, Hs_n, ss), m_kg=M_KG, k_n_per_m=p.k_n_per_m, c_ns_per_m=p.c_ns_per_m,
+                fs_hz=FS_HZ, delay_samples=DELAY, model="zoh")
             hits["secondary.ku"] += covered(sec, "ku_n_per_v", 4.5)
-            prim = fit.fit_primary(f, noisy(Hp, sp, rng), sp, m_kg=M_KG)
-            prop = fit.fit_secondary(f, Hs_n, ss, m_kg=M_KG, primary=prim, fs_hz=FS_HZ, delay_samples=DELAY)
+            prim = fit.fit_primary(frf_of(f, noisy(Hp, sp, rng), sp), m_kg=M_KG)
+            prop = fit.fit_secondary(frf_of(f, Hs_n, ss), m_kg=M_KG, primary=prim, fs_hz=FS_HZ, delay_samples=DELAY)
             hits["propagated.ku"] += covered(prop, "ku_n_per_v", 4.5)
         all_hits.append(hits)
     check_coverage(all_hits)
@@ -278,9 +282,8 @@ def test_joint_coverage_zoh_delay():
         hits = {"joint.k": 0, "joint.c": 0, "joint.ku": 0}
         for _ in range(N_DRAWS):
             joint = fit.fit_joint(
-                primary=(f, noisy(Hp, sp, rng), sp), secondary=(f, noisy(Hs, ss, rng), ss),
-                m_kg=M_KG, fs_hz=FS_HZ, delay_samples=DELAY, model="zoh",
-            )
+                frf_of(f, noisy(Hp, sp, rng), sp), frf_of(f, noisy(Hs, ss, rng), ss),
+                m_kg=M_KG, fs_hz=FS_HZ, delay_samples=DELAY, model="zoh")
             hits["joint.k"] += covered(joint, "k_n_per_m", p.k_n_per_m)
             hits["joint.c"] += covered(joint, "c_ns_per_m", p.c_ns_per_m)
             hits["joint.ku"] += covered(joint, "ku_n_per_v", 4.5)
@@ -293,8 +296,8 @@ def test_propagated_kc_covariance_widens_ku():
     f = np.linspace(10, 120, 200)
     Hp, Hs = PAPER.G_aa(f), secondary_H(PAPER, f)
     sp, ss = 0.05 * np.abs(Hp) + 0.01, 0.01 * np.abs(Hs) + 0.002
-    prim = fit.fit_primary(f, noisy(Hp, sp, rng), sp, m_kg=M_KG)
-    sec = fit.fit_secondary(f, noisy(Hs, ss, rng), ss, m_kg=M_KG, primary=prim, fs_hz=FS_HZ, delay_samples=DELAY)
+    prim = fit.fit_primary(frf_of(f, noisy(Hp, sp, rng), sp), m_kg=M_KG)
+    sec = fit.fit_secondary(frf_of(f, noisy(Hs, ss, rng), ss), m_kg=M_KG, primary=prim, fs_hz=FS_HZ, delay_samples=DELAY)
     se_stat = sec.diagnostics["ku_stderr_statistical"]
     se_tot = sec.stderr[2]
     S = sec.diagnostics["ku_sensitivity_kc"]
@@ -310,7 +313,7 @@ def test_continuous_model_on_zoh_data_is_biased():
     f = np.linspace(5, 200, 400)
     Hp, Hs = PAPER.G_aa(f), secondary_H(PAPER, f)
     sp, ss = 0.05 * np.abs(Hp) + 0.005, 0.005 * np.abs(Hs) + 0.002
-    data = dict(primary=(f, noisy(Hp, sp, rng), sp), secondary=(f, noisy(Hs, ss, rng), ss))
+    data = dict(primary=frf_of(f, noisy(Hp, sp, rng), sp), secondary=frf_of(f, noisy(Hs, ss, rng), ss))
     truth = np.array([PAPER.k_n_per_m, PAPER.c_ns_per_m, 4.5])
     good = fit.fit_joint(**data, m_kg=M_KG, fs_hz=FS_HZ, delay_samples=DELAY, model="zoh")
     bad = fit.fit_joint(**data, m_kg=M_KG, fs_hz=FS_HZ, delay_samples=DELAY, model="continuous")
@@ -328,27 +331,16 @@ def test_scale_by_chi2_when_sigma_is_relative():
     H = PAPER.G_aa(f)
     sigma = primary_sigma(H)
     Hn = noisy(H, sigma, rng)
-    ref = fit.fit_primary(f, Hn, sigma, m_kg=M_KG)
-    wide = fit.fit_primary(f, Hn, 10 * sigma, m_kg=M_KG)
+    ref = fit.fit_primary(frf_of(f, Hn, sigma), m_kg=M_KG)
+    wide = fit.fit_primary(frf_of(f, Hn, 10 * sigma), m_kg=M_KG)
     assert abs(wide.chi2_red / ref.chi2_red - 0.01) < 1e-6  # chi2 scales as 1/sigma^2
-    scaled = fit.fit_primary(f, Hn, 10 * sigma, m_kg=M_KG, scale_by_chi2=True)
+    scaled = fit.fit_primary(frf_of(f, Hn, 10 * sigma), m_kg=M_KG, scale_by_chi2=True)
     np.testing.assert_allclose(scaled.stderr, ref.stderr * math.sqrt(ref.chi2_red), rtol=1e-6)
-    unknown = fit.fit_primary(f, Hn, None, m_kg=M_KG)
+    unknown = fit.fit_primary(frf_of(f, Hn, None), m_kg=M_KG, weighting="uniform")
     assert unknown.scale_by_chi2
 
 
 # ---------------------------------------------------------------------- line selection
-@dataclasses.dataclass(frozen=True)
-class FakeFRF:
-    """Stands in for acc_bench.frf.FRF (freq_hz, H, sigma, coherence, excited)."""
-
-    freq_hz: np.ndarray
-    H: np.ndarray
-    sigma: np.ndarray
-    coherence: np.ndarray
-    excited: np.ndarray
-
-
 def test_line_exclusion_counts_and_flagged_lines_unused():
     f = np.concatenate([[0.0], np.linspace(1, 200, 400)])
     n = f.size
@@ -380,7 +372,7 @@ def test_line_exclusion_counts_and_flagged_lines_unused():
     ):
         expected[reason] = int(np.sum(left & bad))
         left &= ~bad
-    frf = FakeFRF(f, Hc, sigma, coherence, excited)
+    frf = FRF.from_arrays(f, Hc, sigma, coherence=coherence, excited=excited)
     res = fit.fit_primary(frf, m_kg=M_KG, flagged=flagged, mask=mask, band_hz=band, coherence_min=0.8)
     assert res.excluded == expected
     assert res.n_lines_used == int(left.sum())
@@ -390,7 +382,7 @@ def test_line_exclusion_counts_and_flagged_lines_unused():
     used = res.diagnostics["freq_hz"]
     assert not np.any(np.isin(used, f[flagged])) and np.all((used >= 10) & (used <= 150))
     # the same flagged lines, not flagged: the fit is visibly wrong
-    bad = fit.fit_primary(f, np.where(np.isnan(Hc), H, Hc), sigma, m_kg=M_KG, band_hz=band)
+    bad = fit.fit_primary(frf_of(f, np.where(np.isnan(Hc), H, Hc), sigma), m_kg=M_KG, band_hz=band)
     assert np.max(np.abs(bad.values / [PAPER.k_n_per_m, PAPER.c_ns_per_m] - 1)) > 1e-3
 
 
@@ -400,14 +392,14 @@ def test_diagnostics_detect_an_unmodelled_mode():
     f = np.linspace(10, 150, 400)
     H = PAPER.G_aa(f)
     sigma = primary_sigma(H)
-    clean = fit.fit_primary(f, noisy(H, sigma, rng), sigma, m_kg=M_KG)
+    clean = fit.fit_primary(frf_of(f, noisy(H, sigma, rng), sigma), m_kg=M_KG)
     d = clean.diagnostics
     assert abs(d["runs_real"]["z"]) < 3.3 and abs(d["lag1_real"]["z"]) < 3.3  # white residuals: |z| < 3.3 (p 0.001)
     # a plate mode at 95 Hz that Eq. 4 does not have (the paper's Fig. 8a shows such peaks)
     fm, zm = 95.0, 0.02
     r = f / fm
     plate = 0.005 / (1 - r**2 + 2j * zm * r)
-    res = fit.fit_primary(f, noisy(H + plate, sigma, rng), sigma, m_kg=M_KG)
+    res = fit.fit_primary(frf_of(f, noisy(H + plate, sigma, rng), sigma), m_kg=M_KG)
     d = res.diagnostics
     assert not d["consistent"] and d["chi2_p_value"] < 1e-6
     assert d["runs_real"]["z"] < -5 or d["runs_imag"]["z"] < -5  # residual signs cluster
@@ -429,7 +421,7 @@ def test_record_as_dict_and_plant():
     f = grid(35.0)
     H = PAPER.G_aa(f)
     sigma = primary_sigma(H)
-    res = fit.fit_primary(f, noisy(H, sigma, rng), sigma, m_kg=M_KG)
+    res = fit.fit_primary(frf_of(f, noisy(H, sigma, rng), sigma), m_kg=M_KG)
     d = res.as_dict()
     assert set(d) == {"k_n_per_m", "c_ns_per_m", "fn_hz", "zeta"}
     for entry in d.values():
@@ -449,7 +441,7 @@ def test_model_band_linear_matches_sampling():
     f = np.linspace(10, 120, 200)
     Hp, Hs = PAPER.G_aa(f), secondary_H(PAPER, f)
     sp, ss = primary_sigma(Hp), 0.03 * np.abs(Hs) + 0.02
-    joint = fit.fit_joint(primary=(f, noisy(Hp, sp, rng), sp), secondary=(f, noisy(Hs, ss, rng), ss), m_kg=M_KG, fs_hz=FS_HZ, delay_samples=DELAY)
+    joint = fit.fit_joint(frf_of(f, noisy(Hp, sp, rng), sp), frf_of(f, noisy(Hs, ss, rng), ss), m_kg=M_KG, fs_hz=FS_HZ, delay_samples=DELAY)
     fq = np.array([20.0, 34.0, 35.3, 37.0, 80.0])
     for ch in ("primary", "secondary"):
         lin = fit.model_band(joint, fq, channel=ch)
@@ -472,33 +464,33 @@ def test_bad_input_raises_data_error():
     Hnan = H.copy()
     Hnan[10] = np.nan
     with pytest.raises(DataError, match="NaN"):
-        fit.fit_primary(f, Hnan, sigma, m_kg=M_KG)
+        fit.fit_primary(frf_of(f, Hnan, sigma), m_kg=M_KG)
     # NaN outside the band is fine
-    fit.fit_primary(f, Hnan, sigma, m_kg=M_KG, band_hz=(f[20], f[-1]))
+    fit.fit_primary(frf_of(f, Hnan, sigma), m_kg=M_KG, band_hz=(f[20], f[-1]))
     with pytest.raises(DataError, match="all 240 lines excluded"):
-        fit.fit_primary(f, H, sigma, m_kg=M_KG, band_hz=(1000.0, 2000.0))
+        fit.fit_primary(frf_of(f, H, sigma), m_kg=M_KG, band_hz=(1000.0, 2000.0))
     with pytest.raises(DataError, match="only 1 frequency lines"):
-        fit.fit_primary(f, H, sigma, m_kg=M_KG, band_hz=(f[5] - 1e-9, f[5] + 1e-9))
+        fit.fit_primary(frf_of(f, H, sigma), m_kg=M_KG, band_hz=(f[5] - 1e-9, f[5] + 1e-9))
     for m in (0.0, -1.0, float("nan")):
         with pytest.raises(DataError, match="m_kg"):
-            fit.fit_primary(f, H, sigma, m_kg=m)
+            fit.fit_primary(frf_of(f, H, sigma), m_kg=m)
     with pytest.raises(DataError, match="sigma"):
-        fit.fit_primary(f, H, np.zeros_like(sigma), m_kg=M_KG)
+        fit.fit_primary(frf_of(f, H, np.zeros_like(sigma)), m_kg=M_KG)
     with pytest.raises(DataError, match="shape"):
-        fit.fit_primary(f, H[:-1], sigma, m_kg=M_KG)
+        fit.fit_primary(frf_of(f, H[:-1], sigma), m_kg=M_KG)
     with pytest.raises(DataError, match="band_hz"):
-        fit.fit_primary(f, H, sigma, m_kg=M_KG, band_hz=(50.0, 10.0))
+        fit.fit_primary(frf_of(f, H, sigma), m_kg=M_KG, band_hz=(50.0, 10.0))
     with pytest.raises(DataError, match="model"):
-        fit.fit_secondary(f, H, sigma, m_kg=M_KG, k_n_per_m=1.0, c_ns_per_m=1.0, fs_hz=FS_HZ, model="tustin")
+        fit.fit_secondary(frf_of(f, H, sigma), m_kg=M_KG, k_n_per_m=1.0, c_ns_per_m=1.0, fs_hz=FS_HZ, model="tustin")
     with pytest.raises(DataError, match="fs_hz"):
-        fit.fit_secondary(f, H, sigma, m_kg=M_KG, k_n_per_m=1.0, c_ns_per_m=1.0, fs_hz=0.0)
+        fit.fit_secondary(frf_of(f, H, sigma), m_kg=M_KG, k_n_per_m=1.0, c_ns_per_m=1.0, fs_hz=0.0)
     with pytest.raises(DataError, match="k_n_per_m"):
-        fit.fit_secondary(f, H, sigma, m_kg=M_KG, fs_hz=FS_HZ)
+        fit.fit_secondary(frf_of(f, H, sigma), m_kg=M_KG, fs_hz=FS_HZ)
     Hs = secondary_H(PAPER, f)
     with pytest.raises(DataError, match="polarity"):
-        fit.fit_secondary(f, -Hs, sigma, m_kg=M_KG, k_n_per_m=PAPER.k_n_per_m, c_ns_per_m=PAPER.c_ns_per_m, fs_hz=FS_HZ, delay_samples=DELAY)
-    with pytest.raises(DataError, match="absolute sigma"):
-        fit.fit_joint(primary=(f, H), secondary=(f, H, sigma), m_kg=M_KG, fs_hz=FS_HZ)
+        fit.fit_secondary(frf_of(f, -Hs, sigma), m_kg=M_KG, k_n_per_m=PAPER.k_n_per_m, c_ns_per_m=PAPER.c_ns_per_m, fs_hz=FS_HZ, delay_samples=DELAY)
+    with pytest.raises(DataError, match="must be an acc_bench.frf.FRF record"):
+        fit.fit_joint((f, H, sigma), frf_of(f, H, sigma), m_kg=M_KG, fs_hz=FS_HZ)
 
 
 def test_plot_fit_draws_data_model_and_band():
@@ -509,7 +501,7 @@ def test_plot_fit_draws_data_model_and_band():
     Hp, Hs = PAPER.G_aa(f), secondary_H(PAPER, f)
     sp, ss = primary_sigma(Hp), 0.03 * np.abs(Hs) + 0.02
     Hp_n, Hs_n = noisy(Hp, sp, rng), noisy(Hs, ss, rng)
-    joint = fit.fit_joint(primary=(f, Hp_n, sp), secondary=(f, Hs_n, ss), m_kg=M_KG, fs_hz=FS_HZ,
+    joint = fit.fit_joint(frf_of(f, Hp_n, sp), frf_of(f, Hs_n, ss), m_kg=M_KG, fs_hz=FS_HZ,
                           delay_samples=DELAY, band_hz=(10.0, 150.0))
     dense = np.geomspace(10, 150, 400)
     for ch, H in (("primary", Hp_n), ("secondary", Hs_n)):
@@ -520,6 +512,6 @@ def test_plot_fit_draws_data_model_and_band():
         assert "m/s²" in axes[0].get_ylabel() and axes[1].get_ylabel() == "phase [deg]"
         assert axes[-1].get_xlabel() == "frequency [Hz]"
         assert axes[0].get_legend() is not None
-    prim = fit.fit_primary(f, Hp_n, sp, m_kg=M_KG)
+    prim = fit.fit_primary(frf_of(f, Hp_n, sp), m_kg=M_KG)
     fig = plot_fit(f, Hp_n, prim, model_H=fit.model_response(prim, f))
     assert len(fig.get_axes()) == 2

@@ -304,13 +304,20 @@ def test_select_lines_gives_reasons():
     r = frf.FRF(freq_hz=f, H=[1, 1, 1, np.nan, 1, 1], coherence=[1, 0.5, 1, 1, 1, 1], n_avg=4, estimator="H1",
                 sigma=np.full(6, 0.1), rel_error=np.full(6, 0.1),
                 excited=[True, True, True, True, False, True], meta={})
-    sel = frf.select_lines(r, band_hz=(1.0, 4.0), coherence_min=0.9)
+    flagged = np.zeros(6, bool)
+    sel = frf.select_lines(r, band_hz=(1.0, 4.0), coherence_min=0.9, flagged=flagged)
     np.testing.assert_array_equal(sel.mask, [False, False, True, False, False, False])
-    assert sel.reasons(0) == ["out_of_band"]
-    assert sel.reasons(1) == ["low_coherence"]
-    assert sel.reasons(3) == ["non_finite"]
-    assert sel.reasons(4) == ["not_excited"]
-    assert sel.counts() == {"used": 1, "out_of_band": 2, "low_coherence": 1, "not_excited": 1, "non_finite": 1}
+    assert sel.reasons_of(0) == ["dc", "band"]
+    assert sel.reasons_of(1) == ["coherence"]
+    assert sel.reasons_of(3) == ["non_finite"]
+    assert sel.reasons_of(4) == ["not_excited"]
+    assert sel.counts() == {"used": 1, "dc": 1, "band": 2, "not_excited": 1, "flagged": 0, "coherence": 1,
+                            "mask": 0, "non_finite": 1}
+    # each line once, under its first reason (the fits report these)
+    assert sel.excluded() == {"dc": 1, "band": 1, "not_excited": 1, "flagged": 0, "coherence": 1, "mask": 0,
+                              "non_finite": 1}
+    with pytest.raises(DataError, match="flagged must have shape"):
+        frf.select_lines(r, flagged=np.zeros(5, bool))
 
 
 # ----------------------------------------------------------------------------- errors

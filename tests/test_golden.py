@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import pytest
 
-from acc_bench import identify as ident
-from acc_bench import runfile as rf
-from acc_bench.synthesize import read_design
+from acc_bench.stages import identify as ident
+from acc_bench.store import runfile as rf
+from acc_bench.store.design import read_design
+from acc_bench.store.fit import read_fit
+from acc_bench.store.frf import read_frf
+from acc_bench.store.noise import read_noise
 from conftest import ROOT
 
 GOLDEN = ROOT / "data" / "golden_run.h5"
@@ -27,14 +30,17 @@ def test_golden_schema():
 
 
 def test_golden_fit_and_noise():
-    fit = ident.read_fit_result(GOLDEN)
+    fit = read_fit(GOLDEN)
     assert fit.names == ("k_n_per_m", "c_ns_per_m", "ku_n_per_v")
     assert fit.value("k_n_per_m") == pytest.approx(37400.31529594433, rel=1e-12)
     assert fit.value("c_ns_per_m") == pytest.approx(9.51024359788345, rel=1e-12)
     s = ident.summary(GOLDEN)
     assert s["noise_var"]["value"] > 0 and s["R"]["value"] == s["noise_var"]["value"]
-    frf, flagged = ident.read_frf_record(GOLDEN, "primary")
-    assert frf.estimator == "periodic" and not flagged.any()
+    stored = read_frf(GOLDEN, "primary")
+    assert stored.frf.estimator == "periodic" and not stored.flagged.any()
+    assert stored.source.startswith("acq/") and stored.sigma_dof is not None
+    noise = read_noise(GOLDEN)
+    assert noise.R == s["R"]["value"] and noise.variance == s["noise_var"]["value"]
 
 
 def test_golden_design():

@@ -11,7 +11,7 @@ import h5py
 import numpy as np
 import pytest
 
-from acc_bench import runfile as rf
+from acc_bench.store import runfile as rf
 from acc_bench.cli import main
 from acc_bench.errors import ExitStatus
 
@@ -25,7 +25,7 @@ def run_cli(capsys, *args):
 @pytest.fixture(scope="module")
 def paper_run(tmp_path_factory):
     """One identify run on the paper bench, shared by the read-only tests below."""
-    from acc_bench import identify as ident
+    from acc_bench.stages import identify as ident
     from acc_bench import protocol as P
     from conftest import PAPER_PROTOCOL
 
@@ -79,15 +79,23 @@ def test_run_file_layout(paper_run):
 
 
 def test_fit_result_round_trip(paper_run):
-    from acc_bench import identify as ident
+    from acc_bench.stages import identify as ident
+    from acc_bench.store.fit import read_fit
 
-    path, _ = paper_run
-    fit = ident.read_fit_result(path)
+    path, s = paper_run
+    fit = read_fit(path)
     assert fit.names == ("k_n_per_m", "c_ns_per_m", "ku_n_per_v")
     d = fit.as_dict()
-    stored = ident.read_fit(path)["values"]
     for k in ("k_n_per_m", "c_ns_per_m", "ku_n_per_v", "fn_hz", "zeta"):
-        assert d[k]["value"] == pytest.approx(stored[k]["value"], rel=1e-15)
+        assert d[k]["value"] == s[k]["value"]  # the summary is read from the stored record
+    # the fit stage on the stored FRF records gives the stored fit again, to the last bit
+    from acc_bench import protocol as P
+    from conftest import PAPER_PROTOCOL
+
+    refit = ident.fit_plant(path, P.load(PAPER_PROTOCOL).protocol)
+    np.testing.assert_array_equal(refit.values, fit.values)
+    np.testing.assert_array_equal(refit.covariance, fit.covariance)
+    assert refit.excluded == fit.excluded and refit.band_hz == fit.band_hz
 
 
 @pytest.mark.slow

@@ -77,9 +77,17 @@ def test_malformed_toml(tmp_path):
         P.load(f)
 
 
-def test_sim_backend_needs_truth(tmp_path):
+def test_sample_rate_is_required(tmp_path):
+    # no protocol silently runs at a default rate
     f = tmp_path / "p.toml"
     f.write_text('name = "x"\n[bench]\nm_kg = 1.0\n')
+    with pytest.raises(ProtocolError, match=r"p.toml: missing required key 'bench.fs_hz'"):
+        P.load(f)
+
+
+def test_sim_backend_needs_truth(tmp_path):
+    f = tmp_path / "p.toml"
+    f.write_text('name = "x"\n[bench]\nm_kg = 1.0\nfs_hz = 5000.0\n')
     with pytest.raises(ProtocolError, match=r"needs a \[sim\] table"):
         P.load(f)
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from acc_bench import protocol as P
-from acc_bench import runfile as rf
+from acc_bench.store import runfile as rf
 from acc_bench.errors import RunFileError
 
 

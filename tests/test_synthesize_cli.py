@@ -7,7 +7,7 @@ import json
 import h5py
 import pytest
 
-from acc_bench import runfile as rf
+from acc_bench.store import runfile as rf
 from acc_bench.cli import main
 from acc_bench.errors import ExitStatus
 from conftest import ROOT
@@ -30,7 +30,7 @@ def test_paper_plant_gains(capsys, tmp_path):
     assert s["k2"] == pytest.approx(29.58, rel=0.005)
     assert all(r["stable"] for r in s["stability"])
     assert (tmp_path / "d_figures" / "design_bode.png").exists()
-    from acc_bench.synthesize import read_design
+    from acc_bench.store.design import read_design
 
     d = read_design(tmp_path / "d.h5")
     assert d.lqr.k2 == pytest.approx(s["k2"], rel=1e-15)

@@ -18,7 +18,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from ..evaluate import EstimatorStudy, Evaluation, UncertaintyStudy
+    from ..metrics import Evaluation
+    from ..studies import EstimatorStudy, UncertaintyStudy
 
 #: Colours per configuration kind (proposed variants get successive shades).
 _COLOURS = {"passive": "0.35", "feedforward": "C0", "model_based": "C1", "proposed": "C2"}

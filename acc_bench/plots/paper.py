@@ -1,6 +1,6 @@
 """The paper's figures (Zhu et al. 2024: Figs. 3, 4, 6, 8, 9, 10, 11) and the robustness figure.
 
-Each function takes one record of :mod:`acc_bench.figures`, draws it on a new Agg figure and
+Each function takes one record of :mod:`acc_bench.paper.studies`, draws it on a new Agg figure and
 returns the Figure; it computes nothing beyond unit conversion (dB, degrees, percent) and
 masking.  Curves are named as the paper names them ("passive", "feedforward", "model-based
 ACC", "proposed ACC (q = 1e-3)").
@@ -19,8 +19,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from ..evaluate import EstimatorStudy, UncertaintyStudy
-    from ..figures import (ExperimentFigure, FeedforwardFigure, IdentificationFigure, KalmanFigure, NoiseFigure,
+    from ..studies import EstimatorStudy, UncertaintyStudy
+    from ..paper.studies import (ExperimentFigure, FeedforwardFigure, IdentificationFigure, KalmanFigure, NoiseFigure,
                            RobustnessFigure)
 
 #: Colour and legend label per configuration name.

@@ -1,30 +1,37 @@
 """The synthesis stage: identified plant and R from a run file (or a plant file) -> /design.
 
-Computation lives in :mod:`acc_bench.synthesis`; this module reads the stage's inputs, maps the
-protocol's ``[design]`` table onto :func:`~acc_bench.synthesis.design_from_plant`, and writes the
-design (every matrix, gain, pole and weight, with ``dt_s``) and its stability reports.
+Computation lives in :mod:`acc_bench.synthesis`; this module reads the stage's inputs (the
+stored fit and noise records, or a plant file), maps the protocol's ``[design]`` table onto
+:func:`~acc_bench.synthesis.design_from_plant`, and writes the design record (every matrix, gain,
+pole and weight, with ``dt_s``) and its stability reports.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
-from . import runfile as rf
-from . import synthesis as syn
-from .errors import DesignError, RunFileError
-from .jsonable import plain as _jsonable
-from .plant import Plant
-from .protocol import Design as DesignCfg
+from .. import protocol as P
+from .. import synthesis as syn
+from ..errors import DesignError, ProtocolError, RunFileError
+from ..plant import Plant
+from ..plantfile import load_plant_file
+from ..protocol import DesignSpec, Protocol
+from ..store import design as store_design
+from ..store import fit as store_fit
+from ..store import noise as store_noise
+from ..store import runfile as rf
 
-DESIGN_GROUP = "design/acc"
+#: Where the stored plant comes from.
+RUN_SOURCE = "fit/plant, noise/payload_acc"
 
 
-def design_kwargs(cfg: DesignCfg) -> dict[str, Any]:
+def design_kwargs(cfg: DesignSpec) -> dict[str, Any]:
     """``design_from_plant`` keyword arguments from the protocol's [design] table."""
     kw: dict[str, Any] = dict(
         q=cfg.kalman_q, Q_l=np.diag(cfg.lqr_q), R_l=cfg.lqr_r, gain_form=cfg.lqr_form,
@@ -41,29 +48,82 @@ def design_kwargs(cfg: DesignCfg) -> dict[str, Any]:
     return kw
 
 
-def plant_from_run(path: Path) -> tuple[Plant, float, dict[str, Any]]:
-    """The identified plant and R stored by identify (``/fit/plant``, ``/noise/payload_acc``)."""
-    from .identify import read_fit, read_noise
-
-    if not rf.has_group(path, "fit/plant"):
+def plant_from_run(path: Path) -> tuple[Plant, float]:
+    """The identified plant (``/fit/plant``) and R (``/noise/payload_acc``) stored by identify."""
+    if not store_fit.has_fit(path):
         raise RunFileError(f"{path}: has no /fit/plant; run `acc-bench identify` (or `acc-bench fit`) first")
-    fit = read_fit(path)
-    v = fit["values"]
-    if "ku_n_per_v" not in v:
+    fit = store_fit.read_fit(path)
+    if "ku_n_per_v" not in fit.names:
         raise RunFileError(f"{path}: /fit/plant has no k_u (secondary channel not identified)")
-    plant = Plant(fit["m_kg"], v["k_n_per_m"]["value"], v["c_ns_per_m"]["value"], v["ku_n_per_v"]["value"])
-    if not rf.has_group(path, "noise/payload_acc"):
+    if not store_noise.has_noise(path):
         raise RunFileError(f"{path}: has no /noise/payload_acc; run `acc-bench noise` first")
-    R = float(read_noise(path)["stats"]["R"]["value"])
-    return plant, R, {"source": "fit/plant, noise/payload_acc"}
+    return fit.plant(), store_noise.read_noise(path).R
 
 
-def synthesize(plant: Plant, R: float, *, fs_hz: float, cfg: DesignCfg, allow_unstable: bool = False) -> syn.Design:
+def synthesize(plant: Plant, R: float, *, fs_hz: float, cfg: DesignSpec, allow_unstable: bool = False) -> syn.Design:
+    """The design for ``plant`` with measurement variance ``R`` (or the protocol's ``kalman_r``)."""
     if cfg.kalman_r is not None:
         R = cfg.kalman_r
     if not (math.isfinite(R) and R > 0):
         raise DesignError(f"R = {R!r}: the measurement-noise variance must be > 0")
     return syn.design_from_plant(plant, fs_hz=fs_hz, R=R, allow_unstable=allow_unstable, **design_kwargs(cfg))
+
+
+def write_design(path: Path, design: syn.Design, *, source: str, force: bool, command: str) -> None:
+    """Write the design record in one transaction (an existing one needs ``force``)."""
+    if store_design.has_design(path) and not force:
+        raise RunFileError(f"{path}: /{store_design.GROUP} exists; use --force to replace it")
+    with rf.transaction(path, command=command) as f:
+        store_design.write_design(f, design, source=source, summary=summary(design), replace=force)
+
+
+def synthesize_run(path: Path, p: Protocol, *, allow_unstable: bool = False, force: bool = False,
+                   command: str = "synthesize") -> syn.Design:
+    """Design on the plant a run file's identify stage stored; writes ``/design/acc``."""
+    plant, R = plant_from_run(path)
+    design = synthesize(plant, R, fs_hz=p.bench.fs_hz, cfg=p.design, allow_unstable=allow_unstable)
+    write_design(path, design, source=RUN_SOURCE, force=force, command=command)
+    return design
+
+
+def synthesize_plant_file(source: Path, *, out: Path | None = None, overrides: Sequence[str] = (),
+                          allow_unstable: bool = False, force: bool = False) -> syn.Design:
+    """Design on a plant file (e.g. ``data/paper_plant.toml``); with ``out``, create that run file
+    for the design (its /protocol holds the plant file).
+
+    The file's ``fs_hz`` and ``kalman_q`` set ``bench.fs_hz`` and ``design.kalman_q``; the
+    ``[design]`` defaults and ``overrides`` (``--set``, which win) are validated as a protocol
+    without a bench.  A file without ``fs_hz`` needs ``--set bench.fs_hz=...``.
+    """
+    plant, R, extras = load_plant_file(source)
+    overrides = list(overrides)
+    from_file = [f"design.kalman_q={extras['kalman_q']!r}"] if "kalman_q" in extras else []
+    if "fs_hz" in extras:
+        from_file.append(f"bench.fs_hz={extras['fs_hz']!r}")
+    elif not any(o.partition("=")[0].strip() == "bench.fs_hz" for o in overrides):
+        raise ProtocolError(f"{source}: no fs_hz: give the controller's sample rate in the plant file "
+                            "(fs_hz = ...) or with --set bench.fs_hz=...")
+    base = f'name = "plant-file"\n[bench]\nm_kg = {plant.m_kg!r}\ndaq = "none"\n'
+    proto = P.loads(base, where=str(source), overrides=from_file + overrides)
+    design = synthesize(plant, R, fs_hz=proto.bench.fs_hz, cfg=proto.design, allow_unstable=allow_unstable)
+    if out is not None:
+        text = source.read_text()
+        rf.create(out, protocol_text=text, protocol_sha256=hashlib.sha256(text.encode()).hexdigest(),
+                  protocol_path=str(source), protocol_resolved_json=json.dumps(P.to_dict(proto)),
+                  protocol_name=f"plant file {source.name}", backend="none", force=force)
+        write_design(out, design, source=str(source), force=force, command=f"synthesize {source}")
+    return design
+
+
+def write_bode(design: syn.Design, outdir: Path) -> Path:
+    """The design's Bode figure, ``outdir/design_bode.png``."""
+    from ..plots import synthesis as plots_syn
+
+    outdir.mkdir(parents=True, exist_ok=True)
+    fig = plots_syn.plot_design_bode(syn.design_response(design))
+    path = outdir / "design_bode.png"
+    fig.savefig(path, dpi=110)
+    return path
 
 
 def _report_dict(rep: syn.StabilityReport) -> dict[str, Any]:
@@ -99,23 +159,6 @@ def summary(design: syn.Design) -> dict[str, Any]:
         "observer_input": design.observer_input, "feedthrough": design.feedthrough,
         "stability": [_report_dict(r) for r in design.stability],
     }
-
-
-def write_design(path: Path, design: syn.Design, *, source: str, force: bool, command: str) -> None:
-    arrays = design.to_arrays()
-    with rf.transaction(path, command=command) as f:
-        if DESIGN_GROUP in f and not force:
-            raise RunFileError(f"{path}: /{DESIGN_GROUP} exists; use --force to replace it")
-        rf.write_tree(f, DESIGN_GROUP, arrays, replace=force,
-                      attrs={"source": source, "fs_hz": design.fs_hz, "dt_s": design.dt_s,
-                             "summary": json.dumps(_jsonable(summary(design)))})
-
-
-def read_design(path: Path) -> syn.Design:
-    if not rf.has_group(path, DESIGN_GROUP):
-        raise RunFileError(f"{path}: has no /{DESIGN_GROUP}; run `acc-bench synthesize` first")
-    arrays = rf.read_tree(path, DESIGN_GROUP)
-    return syn.Design.from_arrays(arrays)
 
 
 def table(s: dict[str, Any]) -> str:

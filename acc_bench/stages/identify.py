@@ -27,53 +27,31 @@ import dataclasses
 import json
 import threading
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from . import frf as frf_mod
-from . import runfile as rf
-from . import signals
-from .jsonable import plain as _plain
-from .errors import AbortedError, DataError
-from .protocol import Excitation as ExcitationCfg
-from .protocol import LoadedProtocol, Protocol
-
-INPUT_UNITS = "m/s^2"
+from .. import fit as fit_mod
+from .. import frf as frf_mod
+from .. import noise as noise_mod
+from .. import signals
+from ..errors import AbortedError, DataError
+from ..fit import FitResult
+from ..jsonable import plain as _plain
+from ..noise import NoiseStats
+from ..protocol import ExcitationSpec, LoadedProtocol, Protocol
+from ..store import acq as store_acq
+from ..store import fit as store_fit
+from ..store import frf as store_frf
+from ..store import noise as store_noise
+from ..store import runfile as rf
+from ..store.acq import StoredAcq
+from ..store.frf import StoredFrf
 
 
 # ----------------------------------------------------------------------------- bench
-def sim_config(p: Protocol):
-    """The protocol's ``[sim]`` table as a :class:`~acc_bench.daq.sim.SimConfig`."""
-    from .daq.sim import SensorConfig, SimConfig
-    from .plant import Plant
-
-    s = p.sim
-    if s is None:
-        raise DataError(f"protocol {p.name!r} has no [sim] table")
-    t = s.truth
-    hm = s.higher_mode
-    return SimConfig(
-        truth=Plant(t.m_kg, t.k_n_per_m, t.c_ns_per_m, t.ku_n_per_v),
-        fs_hz=p.bench.fs_hz,
-        seed=s.seed,
-        shaker_gain_mps2_per_v=s.shaker.gain_mps2_per_v,
-        shaker_suspension_hz=s.shaker.suspension_hz,
-        shaker_suspension_zeta=s.shaker.suspension_zeta,
-        shaker_electrical_hz=s.shaker.electrical_hz,
-        shaker_amplifier_hz=s.shaker.amplifier_hz,
-        higher_mode_hz=None if hm is None else hm.hz,
-        higher_mode_zeta=0.02 if hm is None else hm.zeta,
-        higher_mode_mass_ratio=0.05 if hm is None else hm.mass_ratio,
-        sensors={name: SensorConfig(**s.sensors.resolved(name)) for name in ("base_acc", "payload_acc")},
-        io_delay_samples=s.io_delay_samples,
-        dac_range_v=s.dac_range_v,
-        pace=s.pace,
-    )
-
-
 def safety_limits(p: Protocol):
-    from .daq.safety import SafetyLimits
+    from ..daq.safety import SafetyLimits
 
     s = p.safety
     return SafetyLimits(volt_max_v=s.volt_max_v, rms_max_v=s.rms_max_v, slew_max_v_per_s=s.slew_max_v_per_s,
@@ -82,12 +60,12 @@ def safety_limits(p: Protocol):
 
 def open_bench(p: Protocol, daq: str | None = None):
     """Open the protocol's backend (or ``daq``) behind the safety layer: (backend, capabilities)."""
-    from .daq.base import open_backend
-    from .daq.safety import SafeBackend
+    from ..daq.base import open_backend
+    from ..daq.safety import SafeBackend
 
     url = daq or p.bench.daq
     if url == "sim":
-        backend = open_backend("sim", config=sim_config(p))
+        backend = open_backend("sim", config=p.sim)
     else:
         backend = open_backend(url, fs_hz=p.bench.fs_hz, **p.bench.daq_options)
     safe = SafeBackend(backend, safety_limits(p), fs_hz=p.bench.fs_hz)
@@ -96,7 +74,7 @@ def open_bench(p: Protocol, daq: str | None = None):
 
 
 # ----------------------------------------------------------------------------- excitations
-def build_excitation(cfg: ExcitationCfg, fs_hz: float, rng: np.random.Generator) -> signals.Excitation:
+def build_excitation(cfg: ExcitationSpec, fs_hz: float, rng: np.random.Generator) -> signals.Excitation:
     """The drive a protocol's excitation table describes."""
     common = dict(fs_hz=fs_hz)
     if cfg.kind in ("log_sweep", "linear_sweep"):
@@ -133,48 +111,6 @@ def _with_tail(exc: signals.Excitation) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- acquisitions
-def write_recording(f, label: str, rec, *, attrs: dict[str, Any]) -> str:
-    """Write a Recording as ``/acq/NNN_label``; returns the group name."""
-    name = rf.next_acq_name(f, label)
-    arrays: dict[str, Any] = {}
-    units: dict[str, str] = {}
-    for ch, x in rec.channels.items():
-        arrays[ch] = np.asarray(x, dtype=float)
-        units[ch] = rec.units.get(ch, INPUT_UNITS)
-    for out, v in rec.drive.items():
-        arrays[f"drive_{out}"] = np.asarray(v, dtype=float)
-        units[f"drive_{out}"] = "V"
-    for ch, mask in rec.overload.items():
-        arrays[f"overload_{ch}"] = np.asarray(mask, dtype=bool)
-    arrays["events"] = json.dumps(rec.events)
-    rf.write_record(f, name, arrays, units=units, attrs={
-        "fs_hz": rec.fs_hz, "status": rec.status, "n_samples": rec.n_samples, "start_index": rec.start_index,
-        "meta": json.dumps(_plain(rec.meta)), **attrs})
-    return name
-
-
-@dataclasses.dataclass(frozen=True)
-class StoredAcq:
-    """An acquisition read back from a run file."""
-
-    group: str
-    fs_hz: float
-    channels: dict[str, np.ndarray]
-    drive: dict[str, np.ndarray]
-    overload: dict[str, np.ndarray]
-    attrs: dict[str, Any]
-    events: list[dict]
-
-
-def read_acq(path: Path, group: str) -> StoredAcq:
-    arrays, attrs, _ = rf.read_record(path, group)
-    channels = {k: v for k, v in arrays.items() if k in ("base_acc", "payload_acc")}
-    drive = {k[len("drive_"):]: v for k, v in arrays.items() if k.startswith("drive_")}
-    overload = {k[len("overload_"):]: v for k, v in arrays.items() if k.startswith("overload_")}
-    events = json.loads(arrays.get("events", "[]"))
-    return StoredAcq(group, float(attrs["fs_hz"]), channels, drive, overload, attrs, events)
-
-
 def acquire(backend, path: Path, label: str, drive: dict[str, np.ndarray], *, attrs: dict[str, Any],
             progress: Callable[[int, int], None] | None = None, command: str = "") -> Any:
     """Play and record, then write the acquisition; an aborted one is written marked ``aborted``
@@ -182,7 +118,7 @@ def acquire(backend, path: Path, label: str, drive: dict[str, np.ndarray], *, at
     abort = threading.Event()
     rec = backend.playrec(drive, progress=progress, abort_event=abort)
     with rf.transaction(path, command=f"{command} [{label}: {rec.status}]") as f:
-        write_recording(f, label, rec, attrs=attrs)
+        store_acq.write_acq(f, label, rec, attrs=attrs)
     if rec.status != "complete":
         reason = abort_reason(rec)
         raise AbortedError(f"{label} acquisition aborted after {rec.n_samples} samples ({reason}); "
@@ -234,14 +170,12 @@ def _flagged_lines(freq_hz: np.ndarray, acq: StoredAcq, inst_freq: np.ndarray | 
     return mask, n_clipped
 
 
-def estimate_frf(path: Path, p: Protocol, channel: str, *, estimator: str | None = None):
-    """FRF of ``channel`` ("primary" or "secondary") from its stored acquisition.
-
-    Returns (FRF, flagged-lines mask, info dict).
-    """
-    group = rf.find_acq(path, channel)
-    acq = read_acq(path, group)
-    meta = json.loads(acq.attrs.get("excitation", "{}"))
+def estimate_frf(path: Path, p: Protocol, channel: str, *, estimator: str | None = None) -> StoredFrf:
+    """FRF of ``channel`` ("primary" or "secondary") from its stored acquisition, with the lines
+    clipped samples contaminate flagged."""
+    acq = store_acq.read_latest(path, channel)
+    group = acq.group
+    meta = acq.excitation()
     period = meta.get("period_samples")
     n_periods = meta.get("n_periods", 1)
     n_trans = meta.get("n_transient_periods", 0)
@@ -267,171 +201,82 @@ def estimate_frf(path: Path, p: Protocol, channel: str, *, estimator: str | None
     inst = meta.get("inst_freq_period")
     flagged, n_clipped = _flagged_lines(result.freq_hz, acq, None if inst is None else np.asarray(inst),
                                         period, skip)
-    info = {"acq": group, "estimator": est, "n_clipped_samples": n_clipped, "n_flagged_lines": int(flagged.sum())}
-    return result, flagged, info
+    return StoredFrf(label=channel, frf=result, flagged=flagged, source=group, n_clipped_samples=n_clipped)
 
 
-def write_frf(f, label: str, result, flagged: np.ndarray, info: dict[str, Any], *, replace: bool) -> None:
-    h_units = "(m/s^2)/(m/s^2)" if label == "primary" else "(m/s^2)/V"
-    rf.write_record(f, f"frf/{label}", {
-        "freq_hz": result.freq_hz, "H": result.H, "coherence": result.coherence, "sigma": result.sigma,
-        "rel_error": result.rel_error, "excited": result.excited, "flagged": flagged,
-        "n_avg": int(result.n_avg), "estimator": result.estimator,
-    }, units={"freq_hz": "Hz", "H": h_units, "sigma": h_units},
-        attrs={"source": info["acq"], "meta": json.dumps(_plain(result.meta)), **{k: v for k, v in info.items() if k != "acq"}},
-        dims={"H": "freq_hz", "coherence": "freq_hz", "sigma": "freq_hz"}, replace=replace)
-
-
-def read_frf(path: Path, label: str) -> dict[str, Any]:
-    arrays, attrs, _ = rf.read_record(path, f"frf/{label}")
-    arrays["attrs"] = attrs
-    return arrays
-
-
-def fit_plant(path: Path, p: Protocol, *, delay_samples: float | None = None):
-    """Joint (or separate) fit of k, c, k_u from the stored FRFs."""
-    from . import fit as fit_mod
-
-    prim = read_frf(path, "primary")
-    sec = read_frf(path, "secondary") if rf.has_group(path, "frf/secondary") else None
-    o = p.identify.fit
-    if delay_samples is None:
-        delay_samples = float(rf.read_attrs(path).get("io_latency_samples", 0))
-    common = dict(m_kg=p.bench.m_kg)
-    band = tuple(o.band_hz)
-    if sec is not None and o.joint:
-        result = fit_mod.fit_joint(primary=_frf_like(prim), secondary=_frf_like(sec), fs_hz=p.bench.fs_hz,
-                                   delay_samples=delay_samples, model=o.secondary_model, band_hz=band,
-                                   coherence_min=o.coherence_min, **common)
-        return {"plant": fit_mod.account_for_estimated_sigma(result, _sigma_dof(prim, sec))}
-    pf = fit_mod.fit_primary(prim["freq_hz"], prim["H"], prim["sigma"], coherence=prim["coherence"],
-                             flagged=prim["flagged"], band_hz=band, coherence_min=o.coherence_min, **common)
-    # the secondary fit takes the primary's raw covariance; each is corrected once, below
-    out = {"plant": fit_mod.account_for_estimated_sigma(pf, _sigma_dof(prim))}
-    if sec is not None:
-        sf = fit_mod.fit_secondary(sec["freq_hz"], sec["H"], sec["sigma"], coherence=sec["coherence"],
-                                   flagged=sec["flagged"], primary=pf, fs_hz=p.bench.fs_hz,
-                                   delay_samples=delay_samples, model=o.secondary_model, band_hz=band,
-                                   coherence_min=o.coherence_min, **common)
-        out["plant"] = fit_mod.account_for_estimated_sigma(sf, _sigma_dof(sec))
-    return out
-
-
-def _sigma_dof(*frfs: dict[str, Any]) -> float | None:
-    """Degrees of freedom behind the stored FRFs' sigma (the smallest), None if asymptotic."""
-    dofs = [json.loads(d["attrs"].get("meta", "{}")).get("sigma_dof") for d in frfs]
+def _sigma_dof(*frfs: StoredFrf) -> float | None:
+    """Degrees of freedom behind the FRFs' sigma (the smallest), None if any is asymptotic."""
+    dofs = [d.sigma_dof for d in frfs]
     if any(v is None for v in dofs):
         return None
     return float(min(dofs))
 
 
-def _frf_like(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: d[k] for k in ("freq_hz", "H", "sigma", "coherence", "excited", "flagged")}
+def fit_plant(path: Path, p: Protocol, *, delay_samples: float | None = None) -> FitResult:
+    """Joint (or separate) fit of k, c, k_u from the stored FRFs (the record ``/fit/plant`` holds)."""
+    prim = store_frf.read_frf(path, "primary")
+    sec = store_frf.read_frf(path, "secondary") if store_frf.has_frf(path, "secondary") else None
+    o = p.identify.fit
+    if delay_samples is None:
+        delay_samples = float(rf.read_attrs(path).get("io_latency_samples", 0))
+    band = tuple(o.band_hz)
+    if sec is not None and o.joint:
+        result = fit_mod.fit_joint(prim.frf, sec.frf, primary_flagged=prim.flagged, secondary_flagged=sec.flagged,
+                                   m_kg=p.bench.m_kg, fs_hz=p.bench.fs_hz, delay_samples=delay_samples,
+                                   model=o.secondary_model, band_hz=band, coherence_min=o.coherence_min)
+        return fit_mod.account_for_estimated_sigma(result, _sigma_dof(prim, sec))
+    pf = fit_mod.fit_primary(prim.frf, flagged=prim.flagged, m_kg=p.bench.m_kg, band_hz=band,
+                             coherence_min=o.coherence_min)
+    if sec is None:
+        return fit_mod.account_for_estimated_sigma(pf, _sigma_dof(prim))
+    # the secondary fit takes the primary's raw covariance; it is corrected once, here
+    sf = fit_mod.fit_secondary(sec.frf, flagged=sec.flagged, primary=pf, m_kg=p.bench.m_kg, fs_hz=p.bench.fs_hz,
+                               delay_samples=delay_samples, model=o.secondary_model, band_hz=band,
+                               coherence_min=o.coherence_min)
+    return fit_mod.account_for_estimated_sigma(sf, _sigma_dof(sec))
 
 
-_FIT_JSON = ("derived", "excluded", "diagnostics", "band_hz", "fitted", "names", "units")
-
-
-def write_fit(f, label: str, result, *, replace: bool, source: str) -> None:
-    """Write a FitResult as ``/fit/<label>``: arrays as datasets, the rest as attributes."""
-    arrays = {"values": result.values, "stderr": result.stderr, "covariance": result.covariance,
-              "ci95": result.ci95,
-              "correlation": result.correlation if result.correlation is not None else None}
-    units = {"values": ", ".join(result.units), "stderr": ", ".join(result.units)}
-    attrs: dict[str, Any] = {
-        "source": source, "channel": result.channel, "model": result.model, "m_kg": result.m_kg,
-        "n_lines_used": result.n_lines_used, "chi2_red": result.chi2_red, "dof": result.dof,
-        "scale_by_chi2": result.scale_by_chi2,
-        "fs_hz": result.fs_hz if result.fs_hz is not None else float("nan"),
-        "delay_samples": result.delay_samples if result.delay_samples is not None else float("nan"),
-        "summary": json.dumps(_plain(result.summary())),  # for a person reading the file
-    }
-    for key in _FIT_JSON:
-        attrs[f"{key}_json"] = json.dumps(_plain(getattr(result, key)))
-    rf.write_record(f, f"fit/{label}", arrays, units=units, attrs=attrs, replace=replace)
-
-
-def read_fit_result(path: Path, label: str = "plant"):
-    """Rebuild the :class:`~acc_bench.fit.FitResult` stored in ``/fit/<label>``."""
-    from .fit import FitResult
-
-    arrays, attrs, _ = rf.read_record(path, f"fit/{label}")
-    j = {key: json.loads(attrs[f"{key}_json"]) for key in _FIT_JSON}
-    band = j["band_hz"]
-    if isinstance(band, dict):
-        band = {k: tuple(v) if v is not None else None for k, v in band.items()}
-    elif band is not None:
-        band = tuple(band)
-
-    def opt(name: str) -> float | None:
-        v = float(attrs[name])
-        return None if not np.isfinite(v) else v
-
-    return FitResult(
-        channel=attrs["channel"], names=tuple(j["names"]), values=arrays["values"], stderr=arrays["stderr"],
-        covariance=arrays["covariance"], ci95=arrays["ci95"], units=tuple(j["units"]), derived=j["derived"],
-        n_lines_used=int(attrs["n_lines_used"]), excluded=j["excluded"], chi2_red=float(attrs["chi2_red"]),
-        dof=int(attrs["dof"]), diagnostics=j["diagnostics"], band_hz=band, model=attrs["model"],
-        m_kg=float(attrs["m_kg"]), fs_hz=opt("fs_hz"), delay_samples=opt("delay_samples"),
-        fitted=tuple(j["fitted"]), correlation=arrays.get("correlation"),
-        scale_by_chi2=bool(attrs["scale_by_chi2"]))
-
-
-def read_fit(path: Path, label: str = "plant") -> dict[str, Any]:
-    """The stored fit's values (JSON form), mass, summary and covariance."""
-    fit = read_fit_result(path, label)
-    return {"values": _plain(fit.as_dict()), "m_kg": fit.m_kg, "summary": _plain(fit.summary()),
-            "covariance": fit.covariance, "names": list(fit.names)}
-
-
-def read_frf_record(path: Path, label: str):
-    """Rebuild the stored :class:`~acc_bench.frf.FRF` of ``label``; also returns the flagged mask."""
-    d = read_frf(path, label)
-    rec = frf_mod.FRF(freq_hz=d["freq_hz"], H=d["H"], coherence=d["coherence"], n_avg=int(d["n_avg"]),
-                      estimator=str(d["estimator"]), sigma=d["sigma"], rel_error=d["rel_error"],
-                      excited=d["excited"], meta=json.loads(d["attrs"].get("meta", "{}")))
-    return rec, np.asarray(d["flagged"], dtype=bool)
-
-
-def characterise_noise(path: Path, p: Protocol):
-    from . import noise as noise_mod
-
-    group = rf.find_acq(path, "noise")
-    acq = read_acq(path, group)
+def characterise_noise(path: Path, p: Protocol) -> tuple[dict[str, NoiseStats], str]:
+    """Noise statistics of both accelerometers from the newest quiet record: (stats per channel, its group)."""
+    acq = store_acq.read_latest(path, "noise")
     out = {}
-    for ch in ("base_acc", "payload_acc"):
+    for ch in store_acq.INPUT_CHANNELS:
         x = acq.channels[ch]
-        _finite(ch, x, group)
+        _finite(ch, x, acq.group)
         if acq.overload.get(ch) is not None and np.any(acq.overload[ch]):
-            raise DataError(f"{group}/{ch}: the noise record is clipped; check the sensor and its range")
+            raise DataError(f"{acq.group}/{ch}: the noise record is clipped; check the sensor and its range")
         out[ch] = noise_mod.characterise_noise(x, acq.fs_hz, control_fs_hz=p.bench.fs_hz)
-    return out, group
+    return out, acq.group
 
 
-def write_noise(f, stats: dict[str, Any], *, replace: bool, source: str) -> None:
-    for ch, s in stats.items():
-        rf.write_record(f, f"noise/{ch}", {
-            "freq_hz": s.freq_hz, "psd": s.psd, "mean": s.mean, "variance": s.variance, "R": s.R,
-        }, units={"freq_hz": "Hz", "psd": "(m/s^2)^2/Hz", "mean": "m/s^2", "variance": "(m/s^2)^2",
-                  "R": "(m/s^2)^2"},
-            attrs={"source": source, "stats": json.dumps(_plain(s.as_dict()))}, replace=replace,
-            dims={"psd": "freq_hz"})
+def write_frfs(path: Path, frfs: Sequence[StoredFrf], *, force: bool, command: str) -> None:
+    """Write the FRFs in one transaction."""
+    with rf.transaction(path, command=command) as f:
+        for rec in frfs:
+            store_frf.write_frf(f, rec, replace=force)
 
 
-def read_noise(path: Path, ch: str = "payload_acc") -> dict[str, Any]:
-    arrays, attrs, _ = rf.read_record(path, f"noise/{ch}")
-    return {"stats": json.loads(attrs["stats"]), **arrays}
+def write_fit(path: Path, fit: FitResult, *, force: bool, command: str) -> None:
+    with rf.transaction(path, command=command) as f:
+        store_fit.write_fit(f, "plant", fit, replace=force, source="frf/primary, frf/secondary")
+
+
+def write_noise(path: Path, stats: Mapping[str, NoiseStats], source: str, *, force: bool, command: str) -> None:
+    with rf.transaction(path, command=command) as f:
+        for ch, s in stats.items():
+            store_noise.write_noise(f, ch, s, replace=force, source=source)
 
 
 # ----------------------------------------------------------------------------- the whole chain
 def new_run(lp: LoadedProtocol, out: Path, *, backend_url: str, caps, truth: dict | None, force: bool) -> Path:
     p = lp.protocol
+    units = store_acq.INPUT_UNITS
     path = rf.create(out, protocol_text=lp.text, protocol_sha256=lp.sha256, protocol_path=lp.path,
                      protocol_resolved_json=lp.resolved_json(), protocol_name=p.name, overrides=lp.overrides,
                      backend=backend_url, seed=p.sim.seed if p.sim else None, truth=truth,
                      channels=[{"name": n, "role": r, "unit": u} for n, r, u in (
-                         ("base_acc", "input: base accelerometer", INPUT_UNITS),
-                         ("payload_acc", "input: payload accelerometer", INPUT_UNITS),
+                         ("base_acc", "input: base accelerometer", units),
+                         ("payload_acc", "input: payload accelerometer", units),
                          ("shaker", "output: shaker drive", "V"), ("coil", "output: voice-coil driver", "V"))],
                      force=force)
     with rf.transaction(path) as f:
@@ -479,30 +324,26 @@ def run_identify(lp: LoadedProtocol, out: Path, *, daq: str | None = None, force
 
 
 def analyse(path: Path, p: Protocol, *, force: bool, command: str = "identify") -> dict[str, Any]:
-    """FRFs, fit and noise from the stored acquisitions, written in one transaction."""
-    frfs = {ch: estimate_frf(path, p, ch) for ch in ("primary", "secondary")}
-    with rf.transaction(path, command=f"{command} [frf]") as f:
-        for ch, (res, flagged, info) in frfs.items():
-            write_frf(f, ch, res, flagged, info, replace=force)
-    fits = fit_plant(path, p)
+    """FRFs, fit and noise from the stored acquisitions, written in two transactions."""
+    write_frfs(path, [estimate_frf(path, p, ch) for ch in ("primary", "secondary")], force=force,
+               command=f"{command} [frf]")
+    fit = fit_plant(path, p)
     noise, noise_group = characterise_noise(path, p)
     with rf.transaction(path, command=f"{command} [fit, noise]") as f:
-        for label, res in fits.items():
-            write_fit(f, label, res, replace=force, source="frf/primary, frf/secondary")
-        write_noise(f, noise, replace=force, source=noise_group)
+        store_fit.write_fit(f, "plant", fit, replace=force, source="frf/primary, frf/secondary")
+        for ch, s in noise.items():
+            store_noise.write_noise(f, ch, s, replace=force, source=noise_group)
     return summary(path)
 
 
 def summary(path: Path) -> dict[str, Any]:
     """The identification summary: fitted values under their unit-suffixed names."""
-    fit = read_fit(path)
+    fit = store_fit.read_fit(path)
     out: dict[str, Any] = {"run": str(path)}
-    out.update(fit["values"])
-    out["fit"] = fit["summary"]
-    noise_all = {}
-    for ch in ("base_acc", "payload_acc"):
-        if rf.has_group(path, f"noise/{ch}"):
-            noise_all[ch] = read_noise(path, ch)["stats"]
+    out.update(_plain(fit.as_dict()))
+    out["fit"] = _plain(fit.summary())
+    noise_all = {ch: store_noise.read_noise(path, ch).stats for ch in store_acq.INPUT_CHANNELS
+                 if store_noise.has_noise(path, ch)}
     if "payload_acc" in noise_all:
         s = noise_all["payload_acc"]
         out["noise_mean"] = s["noise_mean"]
@@ -511,8 +352,8 @@ def summary(path: Path) -> dict[str, Any]:
     out["noise"] = noise_all
     frf_info = {}
     for ch in ("primary", "secondary"):
-        if rf.has_group(path, f"frf/{ch}"):
-            a = rf.read_attrs(path, f"frf/{ch}")
+        if store_frf.has_frf(path, ch):
+            a = rf.read_attrs(path, store_frf.group(ch))
             frf_info[ch] = {k: a[k] for k in ("estimator", "n_clipped_samples", "n_flagged_lines") if k in a}
     out["frf"] = frf_info
     attrs = rf.read_attrs(path, "/")
@@ -523,36 +364,37 @@ def summary(path: Path) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------- figures
+FRF_TITLES = {"primary": "Primary channel: base to payload acceleration (Eq. 4)",
+              "secondary": "Secondary channel: coil volts to payload acceleration (Eq. 39)"}
+FRF_AXIS_UNITS = {"primary": "(m/s²)/(m/s²)", "secondary": "(m/s²)/V"}
+
+
 def write_figures(path: Path, p: Protocol, outdir: Path) -> list[Path]:
     """PNG figures of the identification: each FRF with the fit and its 95 % band and the
     coherence; each accelerometer's noise with its histogram, fitted normal and PSD."""
-    from . import fit as fit_mod
-    from .plots import frf as plots_frf
-    from .plots import noise as plots_noise
+    from ..plots import frf as plots_frf
+    from ..plots import noise as plots_noise
 
     outdir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
-    fit = read_fit_result(path)
+    fit = store_fit.read_fit(path)
     band = tuple(p.identify.fit.band_hz)
-    titles = {"primary": "Primary channel: base to payload acceleration (Eq. 4)",
-              "secondary": "Secondary channel: coil volts to payload acceleration (Eq. 39)"}
-    units = {"primary": "(m/s²)/(m/s²)", "secondary": "(m/s²)/V"}
     for ch in ("primary", "secondary"):
-        if not rf.has_group(path, f"frf/{ch}"):
+        if not store_frf.has_frf(path, ch):
             continue
-        rec, flagged = read_frf_record(path, ch)
+        stored = store_frf.read_frf(path, ch)
+        rec = stored.frf
         sel = (rec.freq_hz >= band[0]) & (rec.freq_hz <= band[1])
         dense = np.geomspace(max(band[0], rec.freq_hz[sel][0]), band[1], 800)
         mb = fit_mod.model_band(fit, dense, channel=ch)
         shown = _band_view(rec, band)
         fig = plots_frf.plot_frf(shown, fit_H=(dense, mb.H), fit_band=(mb.mag_lo, mb.mag_hi),
-                                 mask=shown.excited & ~flagged[sel], title=titles[ch], label="measured",
-                                 fit_label="fit", h_unit=units[ch])
+                                 mask=shown.excited & ~stored.flagged[sel], title=FRF_TITLES[ch], label="measured",
+                                 fit_label="fit", h_unit=FRF_AXIS_UNITS[ch])
         out = outdir / f"frf_{ch}.png"
         fig.savefig(out, dpi=110)
         written.append(out)
-    group = rf.find_acq(path, "noise")
-    acq = read_acq(path, group)
+    acq = store_acq.read_latest(path, "noise")
     stats, _ = characterise_noise(path, p)
     for ch, st in stats.items():
         fig = plots_noise.plot_noise(acq.channels[ch], acq.fs_hz, st,
@@ -563,7 +405,7 @@ def write_figures(path: Path, p: Protocol, outdir: Path) -> list[Path]:
     return written
 
 
-def _band_view(rec, band: tuple[float, float]):
+def _band_view(rec: frf_mod.FRF, band: tuple[float, float]) -> frf_mod.FRF:
     """The FRF restricted to the lines in ``band`` (for plotting)."""
     sel = (rec.freq_hz >= band[0]) & (rec.freq_hz <= band[1])
     return dataclasses.replace(rec, freq_hz=rec.freq_hz[sel], H=rec.H[sel], coherence=rec.coherence[sel],

@@ -39,8 +39,8 @@ from typing import Any, Iterator, Mapping
 import h5py
 import numpy as np
 
-from . import __version__
-from .errors import RunFileError
+from .. import __version__
+from ..errors import RunFileError
 
 SCHEMA = "acc-bench.run"
 SCHEMA_VERSION = 1

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import closedloop as cl
-from . import evaluate as ev_mod
-from .errors import AbortedError
+from .. import closedloop as cl
+from .. import metrics
+from ..errors import AbortedError
 from .identify import abort_reason
 
 
@@ -42,7 +42,7 @@ def evaluate_on_target(url, p, cfg, configs, sweep, resonance, opts):
     drive = {"shaker": np.asarray(sweep.signal, dtype=float), "coil": np.zeros(n)}
     limit = min(p.evaluate.u_max_v, p.sim.dac_range_v if p.sim else p.evaluate.u_max_v)
 
-    def runner(c: ev_mod.Configuration, exc) -> cl.SweepResult:
+    def runner(c: metrics.Configuration, exc) -> cl.SweepResult:
         if c.controller is None:
             rec = backend.playrec(drive)
         else:
@@ -53,7 +53,7 @@ def evaluate_on_target(url, p, cfg, configs, sweep, resonance, opts):
                                     n_transient_periods=p.evaluate.sweep.n_transient_periods)
 
     try:
-        return ev_mod.evaluate_configurations(cfg, configs, sweep, resonance_hz=resonance, noise=True,
+        return metrics.evaluate_configurations(cfg, configs, sweep, resonance_hz=resonance, noise=True,
                                               n_transient_periods=p.evaluate.sweep.n_transient_periods,
                                               runner=runner)
     finally:

@@ -1,0 +1,238 @@
+"""The stage commands of ``acc-bench``: each parses, calls one stage, prints a summary.
+
+Registered on the app by :mod:`acc_bench.cli`; the work is in :mod:`acc_bench.stages`.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+from pathlib import Path
+from typing import Annotated, Any, Optional
+
+import typer
+
+from .cli_options import (DaqOpt, ForceOpt, JsonOpt, ProtocolArg, RunArg, SetOpt, command_line, emit, figures_dir,
+                          load_protocol, progress_factory, protocol_of)
+from .errors import ExitStatus
+
+FiguresOpt = Annotated[bool, typer.Option("--figures/--no-figures", help="Write PNG figures beside the run file.")]
+
+
+def _fmt_q(d: dict[str, Any] | None, fmt: str = "{:.6g}") -> str:
+    if not d:
+        return "-"
+    v = fmt.format(d["value"])
+    if "stderr" in d and d.get("stderr") is not None:
+        lo, hi = d.get("ci95", [None, None])
+        return f"{v} +/- {d['stderr']:.2g}  (95 %: {lo:.6g} .. {hi:.6g})"
+    return v
+
+
+def _identify_table(s: dict[str, Any]) -> str:
+    rows = [("k", "k_n_per_m", "N/m"), ("c", "c_ns_per_m", "N s/m"), ("k_u", "ku_n_per_v", "N/V"),
+            ("f_n", "fn_hz", "Hz"), ("zeta", "zeta", ""), ("noise mean (payload)", "noise_mean", "m/s^2"),
+            ("noise variance (payload)", "noise_var", "(m/s^2)^2"), ("R (Kalman)", "R", "(m/s^2)^2")]
+    truth = dict(s.get("truth") or {})
+    sensors = truth.get("sensors")
+    if isinstance(sensors, str):
+        sensors = json.loads(sensors)
+    if isinstance(sensors, dict) and "payload_acc" in sensors:
+        truth["noise_mean"] = sensors["payload_acc"].get("noise_mean")
+        truth["noise_var"] = sensors["payload_acc"].get("noise_var")
+    out = [f"identified plant  ({s.get('run')}, backend {s.get('backend')})", ""]
+    out.append(f"  {'quantity':<38}{'value +/- std. error  (95 % interval)':<60}{'truth (sim)':>12}")
+    for label, key, unit in rows:
+        t = truth.get(key)
+        tt = f"{t:.6g}" if isinstance(t, (int, float)) else ""
+        out.append(f"  {label + (' [' + unit + ']' if unit else ''):<38}{_fmt_q(s.get(key)):<60}{tt:>12}")
+    fit = s.get("fit", {})
+    if fit:
+        out.append("")
+        out.append(f"  fit: {fit.get('channel')} ({fit.get('model')} secondary model), {fit.get('n_lines_used')} lines, "
+                   f"reduced chi2 {fit.get('chi2_red', float('nan')):.3g} "
+                   f"(95 % range {fit.get('chi2_range95', [0, 0])[0]:.3g}-{fit.get('chi2_range95', [0, 0])[1]:.3g}); "
+                   f"excluded: " + ", ".join(f"{k} {v}" for k, v in fit.get("excluded", {}).items() if v and k != "band"))
+    for ch, info in s.get("frf", {}).items():
+        if info.get("n_flagged_lines"):
+            out.append(f"  warning: {ch}: {info['n_clipped_samples']} clipped samples; "
+                       f"{info['n_flagged_lines']} lines flagged and left out of the fit")
+    if s.get("figures"):
+        out.append("")
+        out.append("  figures: " + ", ".join(str(x) for x in s["figures"]))
+    return "\n".join(out)
+
+
+def identify(
+    protocol: ProtocolArg,
+    out: Annotated[Path, typer.Option("-o", "--out", help="Run file to create (HDF5).")],
+    set_: SetOpt = None,
+    daq: DaqOpt = None,
+    force: ForceOpt = False,
+    figures: FiguresOpt = True,
+    as_json: JsonOpt = False,
+) -> None:
+    """Sweep both channels, record sensor noise, estimate FRFs, fit k, c, k_u and R."""
+    from .stages import identify as ident
+
+    lp = load_protocol(protocol, set_)
+    s = ident.run_identify(lp, out, daq=daq, force=force, progress=progress_factory(not as_json),
+                           command=command_line("identify"))
+    if figures:
+        s["figures"] = [str(x) for x in ident.write_figures(out, lp.protocol, figures_dir(out))]
+    emit(s, as_json, _identify_table(s))
+
+
+def frf(
+    run: RunArg,
+    estimator: Annotated[Optional[str], typer.Option(help="periodic, H1, H2 or Hv (default: the protocol's).")] = None,
+    set_: SetOpt = None,
+    force: ForceOpt = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Estimate the primary and secondary FRFs from a run file's acquisitions."""
+    from .stages import identify as ident
+
+    p = protocol_of(run, set_)
+    frfs = [ident.estimate_frf(run, p, ch, estimator=estimator) for ch in ("primary", "secondary")]
+    ident.write_frfs(run, frfs, force=force, command=f"frf estimator={estimator or p.identify.frf.estimator}")
+    res = {r.label: {"n_lines": r.frf.n_lines, "n_avg": int(r.frf.n_avg), **r.info()} for r in frfs}
+    emit(res, as_json, "\n".join(f"frf/{ch}: {v['estimator']}, {v['n_lines']} lines, {v['n_avg']} averages, "
+                                 f"{v['n_flagged_lines']} flagged" for ch, v in res.items()))
+
+
+def fit(run: RunArg, set_: SetOpt = None, force: ForceOpt = False, as_json: JsonOpt = False) -> None:
+    """Fit k, c (m known) and k_u to the stored FRFs, with covariance and 95 % intervals."""
+    from .stages import identify as ident
+
+    p = protocol_of(run, set_)
+    ident.write_fit(run, ident.fit_plant(run, p), force=force, command="fit")
+    s = ident.summary(run)
+    emit(s, as_json, _identify_table(s))
+
+
+def noise(run: RunArg, set_: SetOpt = None, force: ForceOpt = False, as_json: JsonOpt = False) -> None:
+    """Noise statistics of both accelerometers from the quiet record, and R for the Kalman filter."""
+    from .stages import identify as ident
+
+    p = protocol_of(run, set_)
+    stats, group = ident.characterise_noise(run, p)
+    ident.write_noise(run, stats, group, force=force, command="noise")
+    obj = {ch: s.as_dict() for ch, s in stats.items()}
+    obj.update({k: obj["payload_acc"][k] for k in ("noise_mean", "noise_var", "R")})
+    emit(obj, as_json, "\n".join(
+        f"{ch}: mean {_fmt_q(o['noise_mean'])} m/s^2, variance {_fmt_q(o['noise_var'])} (m/s^2)^2, "
+        f"R {o['R']['value']:.4g}, normality p = {o['normality']['p_value']:.3g}"
+        for ch, o in obj.items() if ch in stats))
+
+
+class SweepChannel(str, enum.Enum):
+    primary = "primary"
+    secondary = "secondary"
+    evaluate = "evaluate"
+
+
+def sweep(
+    protocol: ProtocolArg,
+    out: Annotated[Path, typer.Option("-o", "--out", help="Output stem: writes STEM.h5, STEM.csv and STEM.png.")],
+    channel: Annotated[SweepChannel, typer.Option(help="Which excitation of the protocol.")] = SweepChannel.primary,
+    set_: SetOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Generate a protocol's excitation: the drive as HDF5 and CSV, and a plot of it."""
+    import numpy as np
+
+    from .plots import signals as plots_signals
+    from .stages import identify as ident
+    from .store import runfile as rf
+
+    lp = load_protocol(protocol, set_)
+    p = lp.protocol
+    cfg = {"primary": p.identify.primary, "secondary": p.identify.secondary, "evaluate": p.evaluate.sweep}[channel.value]
+    rng = np.random.default_rng([p.sim.seed if p.sim else 0, 100 + (channel.value == "secondary")])
+    exc = ident.build_excitation(cfg, p.bench.fs_hz, rng)
+    stem = out.with_suffix("")
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    rf.write_drive_file(stem.with_suffix(".h5"), exc, protocol_text=lp.text, protocol_sha256=lp.sha256)
+    np.savetxt(stem.with_suffix(".csv"), np.column_stack([exc.time_s(), exc.signal]), delimiter=",",
+               header="time_s,drive_v", comments="", fmt="%.9g")
+    plots_signals.plot_excitation(exc).savefig(stem.with_suffix(".png"), dpi=110)
+    obj = {"kind": exc.kind, "fs_hz": exc.fs_hz, "n_samples": exc.n_samples, "duration_s": exc.duration_s,
+           "period_samples": exc.period_samples, "n_periods": exc.n_periods, "band_hz": list(exc.band_hz),
+           "peak_v": float(np.max(np.abs(exc.signal))), "rms_v": float(np.sqrt(np.mean(exc.signal**2))),
+           "files": [str(stem.with_suffix(x)) for x in (".h5", ".csv", ".png")]}
+    emit(obj, as_json, f"{exc.kind}: {exc.n_samples} samples at {exc.fs_hz:g} Hz ({exc.duration_s:.2f} s), "
+                       f"band {exc.band_hz[0]:g}-{exc.band_hz[1]:g} Hz, peak {obj['peak_v']:.3g} V, "
+                       f"RMS {obj['rms_v']:.3g} V\n  " + "\n  ".join(obj["files"]))
+
+
+def synthesize(
+    source: Annotated[Path, typer.Argument(exists=True, dir_okay=False,
+                                           help="Run file from identify, or a plant file (TOML, e.g. data/paper_plant.toml).")],
+    out: Annotated[Optional[Path], typer.Option("-o", "--out", help="With a plant file: run file to create for the design.")] = None,
+    set_: SetOpt = None,
+    allow_unstable: Annotated[bool, typer.Option("--allow-unstable", help="Keep an unstable or marginal design.")] = False,
+    force: ForceOpt = False,
+    figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write the Bode figure.")] = True,
+    as_json: JsonOpt = False,
+) -> None:
+    """Design feedforward, LQR, Kalman filter and Luenberger observer, with stability checks."""
+    from .stages import synthesize as synth
+
+    if source.suffix.lower() == ".toml":
+        design = synth.synthesize_plant_file(source, out=out, overrides=set_ or (), allow_unstable=allow_unstable,
+                                             force=force)
+        fig_dir = figures_dir(out if out is not None else source)
+    else:
+        design = synth.synthesize_run(source, protocol_of(source, set_), allow_unstable=allow_unstable, force=force,
+                                      command="synthesize" + "".join(f" --set {x}" for x in set_ or ()))
+        fig_dir = figures_dir(source)
+    s = synth.summary(design)
+    if figures:
+        s["figures"] = [str(synth.write_bode(design, fig_dir))]
+    emit(s, as_json, synth.table(s) + ("\n\n  figure: " + s["figures"][0] if s.get("figures") else ""))
+
+
+def evaluate(
+    run: RunArg,
+    report: Annotated[bool, typer.Option("--report", help="Write the HTML report, its PNGs and a metrics CSV.")] = False,
+    model_error: Annotated[float, typer.Option("--model-error", min=-0.9, max=0.9,
+                                               help="Design on a model with k and c scaled by (1 - E), e.g. 0.2.")] = 0.0,
+    noise: Annotated[bool, typer.Option("--noise/--no-noise", help="Sensor noise in the closed-loop simulation.")] = True,
+    q: Annotated[Optional[list[float]], typer.Option("--q", help="Kalman q values to compare (repeatable).")] = None,
+    estimator_study: Annotated[bool, typer.Option("--estimator-study", help="Also run the paper's Fig. 4 estimator study.")] = False,
+    label: Annotated[str, typer.Option(help="Name of the /eval group (default from the options).")] = "",
+    set_: SetOpt = None,
+    daq: DaqOpt = None,
+    force: ForceOpt = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Closed-loop sweeps (passive, feedforward, model-based ACC, proposed ACC), metrics, report."""
+    from .stages import evaluate as es
+
+    p = protocol_of(run, set_)
+    opts = es.EvalOptions(model_error=model_error, noise=noise, q_values=tuple(q or ()), label=label,
+                          estimator_study=estimator_study)
+    evaluation, checks, study = es.run_evaluate(run, p, opts, daq=daq, force=force,
+                                                command="evaluate" + (f" --model-error {model_error:g}" if model_error else "")
+                                                + ("" if noise else " --no-noise"))
+    obj: dict[str, Any] = {"run": str(run), "group": f"eval/{opts.group}", "resonance_hz": evaluation.resonance_hz,
+                           "noise": evaluation.noise, "model_error": model_error,
+                           "metrics": {m.name: m.as_dict() for m in evaluation.metrics},
+                           "thresholds": [c.as_dict() for c in checks]}
+    text = es.metrics_table_text(evaluation)
+    if checks:
+        text += "\n\n" + "\n".join(f"  {'PASS' if c.passed else 'FAIL'}  {c.configuration}: {c.metric} = {c.value:.2f} "
+                                   f"({c.kind} {c.limit:.2f})" for c in checks)
+    if study is not None:
+        obj["estimator_study"] = study.as_dicts()
+        text += "\n\n" + study.table()
+    if report:
+        from .report import write_evaluation_report
+
+        path = write_evaluation_report(run, p, evaluation, checks, study, opts, run.with_name(run.stem + "_report"))
+        obj["report"] = str(path)
+        text += f"\n\nreport: {path}"
+    emit(obj, as_json, text)
+    if checks and not all(c.passed for c in checks):
+        raise typer.Exit(int(ExitStatus.ERROR))

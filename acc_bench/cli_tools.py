@@ -1,0 +1,83 @@
+"""The tool commands of ``acc-bench``: ``paper-figures`` and ``target-emulator``.
+
+Registered on the app by :mod:`acc_bench.cli`; the work is in
+:mod:`acc_bench.stages.paper_figures` and :mod:`acc_bench.daq.emulator`.
+"""
+
+from __future__ import annotations
+
+import enum
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .errors import ExitStatus
+
+DEFAULT_PROTOCOL = Path(__file__).resolve().parent.parent / "protocols" / "paper_bench.toml"
+
+
+def paper_figures(
+    out: Annotated[Path, typer.Option("--out", file_okay=False, help="Output folder.")] = Path("figures"),
+    fast: Annotated[bool, typer.Option("--fast", help="Shorter sweeps and fewer robustness points (same outputs).")] = False,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Root seed of every random draw.")] = 1,
+    protocol: Annotated[Path, typer.Option("--protocol", exists=True, dir_okay=False,
+                                           help="Protocol for [design] and [identify].")] = DEFAULT_PROTOCOL,
+) -> None:
+    """The paper's figures and the reproduction table, from the simulated bench."""
+    from .stages import paper_figures as pf
+
+    o = pf.run(out, fast=fast, seed=seed, protocol_path=protocol,
+               progress=lambda m: print(f"  {m} ...", file=sys.stderr, flush=True))
+    n_agree = sum(r.agree for r in o.rows)
+    lines = [f"{len(o.paths)} files in {out}/ ({o.elapsed_s:.1f} s); {n_agree} of {len(o.rows)} claims agree"]
+    lines += [f"  {k:<20} {v:6.1f} s" for k, v in o.results.seconds.items()]
+    typer.echo("\n".join(lines))
+
+
+class Pacing(str, enum.Enum):
+    """The pacings the emulated target offers (``acc_bench.daq.emulator.PacingChoice``)."""
+
+    lockstep = "lockstep"
+    realtime = "realtime"
+    any = "any"
+
+
+def target_emulator(
+    port: Annotated[int, typer.Option("--port", min=0, max=65535, help="UDP port to listen on (0: pick a free one).")],
+    host: Annotated[str, typer.Option("--host", help="Address to bind (loopback only unless --allow-remote).")] = "127.0.0.1",
+    allow_remote: Annotated[bool, typer.Option("--allow-remote", help="Allow a non-loopback --host.")] = False,
+    loss: Annotated[float, typer.Option("--loss", min=0.0, max=1.0,
+                                        help="Probability of dropping each outgoing TLM block.")] = 0.0,
+    reorder: Annotated[float, typer.Option("--reorder", min=0.0, max=1.0,
+                                           help="Probability of sending a TLM block after the next.")] = 0.0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the loss and reorder injection.")] = 0,
+    mode: Annotated[Pacing, typer.Option("--mode", help="Pacings offered.")] = Pacing.any,
+    protocol: Annotated[Optional[Path], typer.Option("--protocol", exists=True, dir_okay=False,
+                                                     help="Protocol whose [sim] table is the emulated bench.")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option(
+        "--set", metavar="NAME=VALUE",
+        help="Override: a protocol key with --protocol, else a SimConfig field. Repeatable.")] = None,
+    log: Annotated[Optional[Path], typer.Option("--log", help="JSON-lines event log; last samples in the same "
+                                                               "name with .npz.")] = None,
+    drive_buffer: Annotated[Optional[int], typer.Option("--drive-buffer", min=1, help="Drive buffer, frames.")] = None,
+    log_samples: Annotated[Optional[int], typer.Option("--log-samples", min=1,
+                                                       help="Samples kept for the .npz log.")] = None,
+) -> None:
+    """The emulated real-time target (docs/udp_protocol.md), on loopback, until Ctrl-C."""
+    from .daq import emulator
+
+    config = emulator.sim_config_from(protocol, list(set_ or ()))
+    try:
+        emulator.serve(host=host, port=port, sim_config=config, loss=loss, reorder=reorder, seed=seed,
+                       mode=mode.value, log_path=log, allow_remote=allow_remote,
+                       drive_buffer_samples=emulator.DEFAULT_DRIVE_BUFFER_SAMPLES if drive_buffer is None else drive_buffer,
+                       log_samples=emulator.DEFAULT_LOG_SAMPLES if log_samples is None else log_samples)
+    except OSError as exc:
+        from .errors import AccBenchError
+
+        if isinstance(exc, AccBenchError):
+            raise
+        typer.echo(f"acc-bench: error: cannot serve on {host}:{port}: {exc}", err=True)
+        raise typer.Exit(int(ExitStatus.HARDWARE)) from None

@@ -1,0 +1,156 @@
+"""The evaluate stage: designs from the run file -> closed-loop sweeps -> /eval.
+
+Computation lives in :mod:`acc_bench.evaluate` and :mod:`acc_bench.closedloop`; this module
+maps the protocol and command-line options onto them and reads and writes the run file's
+records (:mod:`acc_bench.store.design`, :mod:`acc_bench.store.evaluation`).  The HTML report
+is :func:`acc_bench.report.write_evaluation_report`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import metrics, studies
+from ..errors import DataError, RunFileError
+from ..jsonable import plain as _plain
+from ..protocol import Protocol
+from ..store import design as store_design
+from ..store import evaluation as store_eval
+from ..store import runfile as rf
+from .identify import build_excitation
+from .synthesize import design_kwargs
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalOptions:
+    """What ``acc-bench evaluate`` was asked for."""
+
+    model_error: float = 0.0
+    noise: bool = True
+    q_values: tuple[float, ...] = ()
+    label: str = ""
+    estimator_study: bool = False
+
+    @property
+    def group(self) -> str:
+        if self.label:
+            return self.label
+        parts = ["main" if self.model_error == 0 else f"model_error_{self.model_error:g}"]
+        if not self.noise:
+            parts.append("no_noise")
+        if self.q_values:
+            parts.append("q_" + "_".join(f"{q:.0e}" for q in self.q_values))
+        return "_".join(parts)
+
+
+def _designs(base, path: Path, p: Protocol, opts: EvalOptions):
+    """The stored design ``base``, or designs on its model scaled by the model error / for several q."""
+    if abs(base.fs_hz - p.bench.fs_hz) > 1e-9:
+        raise DataError(f"{path}: the design is for {base.fs_hz:g} Hz but the bench runs at {p.bench.fs_hz:g} Hz; "
+                        "run `acc-bench synthesize --force` for this sample rate")
+    if opts.model_error == 0 and not opts.q_values:
+        return (base,)
+    qs = opts.q_values or (float(np.mean(np.diag(base.kalman.Q))),)
+    kw = design_kwargs(p.design)
+    kw.pop("q", None)
+    return studies.study_designs(base.plant, R=base.R, fs_hz=base.fs_hz, q_values=qs, model_error=opts.model_error,
+                                design_options=kw)
+
+
+def run_evaluate(path: Path, p: Protocol, opts: EvalOptions, *, daq: str | None = None, force: bool = False,
+                 command: str = "evaluate"):
+    """Closed-loop sweeps of every configuration; writes ``/eval/<group>``; returns the Evaluation."""
+    url = daq or p.bench.daq
+    if url != "sim":
+        from ..daq.base import parse_backend_url
+
+        kind, _ = parse_backend_url(url)
+        if kind != "udp":
+            from ..errors import BackendError
+
+            raise BackendError(f"{url}: this backend cannot run a closed loop (only the simulated bench and a "
+                               "real-time target over udp:// can)")
+    group = f"eval/{opts.group}"
+    if store_eval.has_evaluation(path, group) and not force:
+        raise RunFileError(f"{path}: /{group} exists; use --force to replace it")
+    base = store_design.read_design(path)
+    designs = _designs(base, path, p, opts)
+    cfg = p.sim
+    if cfg is None:
+        raise DataError(f"protocol {p.name!r} has no [sim] table")
+    seed = p.sim.seed if p.sim else 0
+    rng = np.random.default_rng([seed, 200])
+    sweep = build_excitation(p.evaluate.sweep, p.bench.fs_hz, rng)
+    configs = metrics.configurations(designs, kinds=tuple(p.evaluate.configurations), u_max_v=p.evaluate.u_max_v,
+                                    td_enabled=p.design.td_enabled)
+    resonance = base.plant.fn_hz  # the identified model's, whatever model the designs use
+    if url == "sim":
+        evaluation = metrics.evaluate_configurations(cfg, configs, sweep, resonance_hz=resonance, noise=opts.noise,
+                                                    rng=rng if opts.noise else None,
+                                                    n_transient_periods=p.evaluate.sweep.n_transient_periods)
+    else:
+        evaluation = _evaluate_on_target(url, p, cfg, configs, sweep, resonance, opts)
+    th = metrics.Thresholds(**dataclasses.asdict(p.evaluate.thresholds))
+    checks = metrics.check_thresholds(evaluation.metrics, th)
+    study = None
+    if opts.estimator_study:
+        study = studies.estimator_study(cfg, rng=np.random.default_rng([seed, 300]), model=base.plant,
+                                       R=base.R, noise_var=cfg.sensors["payload_acc"].noise_var,
+                                       noise_mean=cfg.sensors["payload_acc"].noise_mean,
+                                       design_options={k: v for k, v in design_kwargs(p.design).items() if k != "q"})
+    with rf.transaction(path, command=command) as f:
+        store_eval.write_evaluation(f, group, evaluation, checks, model_error=opts.model_error, backend=url,
+                                    replace=force)
+        if study is not None:
+            store_eval.write_estimator_study(f, study)
+    return evaluation, checks, study
+
+
+def _evaluate_on_target(url, p, cfg, configs, sweep, resonance, opts):
+    from . import udp_evaluate
+
+    return udp_evaluate.evaluate_on_target(url, p, cfg, configs, sweep, resonance, opts)
+
+
+def metrics_frame(evaluation: metrics.Evaluation):
+    """The metrics as a :class:`pandas.DataFrame`, one row per configuration, one column per metric
+    (NaN where a metric is not defined)."""
+    import pandas as pd
+
+    return pd.DataFrame([m.as_dict() for m in evaluation.metrics])
+
+
+def write_metrics_csv(path: Path, evaluation: metrics.Evaluation) -> Path:
+    """The metrics table as CSV (empty cells where a metric is not defined)."""
+    metrics_frame(evaluation).to_csv(path, index=False)
+    return path
+
+
+def metrics_rows(evaluation: metrics.Evaluation) -> list[dict[str, Any]]:
+    """The metrics, one JSON-ready dict per configuration."""
+    return [_plain(m.as_dict()) for m in evaluation.metrics]
+
+
+def metrics_table_text(evaluation) -> str:
+    head = (f"  {'configuration':<18}{'T at f_n':>10}{'reduction':>11}{'mean 30-65':>12}{'mean 10-100':>13}"
+            f"{'RMS red.':>10}{'peak':>16}{'GM':>9}{'PM':>9}{'meas-pred':>11}")
+    units = (f"  {'':<18}{'dB':>10}{'dB':>11}{'dB':>12}{'dB':>13}{'dB':>10}{'dB @ Hz':>16}{'dB':>9}{'deg':>9}"
+             f"{'max dB':>11}")
+    lines = [f"closed-loop transmissibility at the identified resonance {evaluation.resonance_hz:.2f} Hz "
+             f"({'with' if evaluation.noise else 'without'} sensor noise)", "", head, units]
+
+    def g(x, spec=".1f"):
+        return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else (
+            "inf" if isinstance(x, float) and math.isinf(x) else format(x, spec))
+
+    for m in evaluation.metrics:
+        lines.append(f"  {m.name:<18}{g(m.T_resonance_db):>10}{g(m.reduction_resonance_db):>11}{g(m.mean_db_30_65):>12}"
+                     f"{g(m.mean_db_10_100):>13}{g(m.rms_reduction_db):>10}"
+                     f"{g(m.peak_db) + ' @ ' + g(m.peak_hz):>16}{g(m.gain_margin_db):>9}{g(m.phase_margin_deg):>9}"
+                     f"{g(m.agreement_max_db, '.2f'):>11}")
+    return "\n".join(lines)
