@@ -12,7 +12,7 @@ Per sample ``k``, from the two measured accelerations (m/s^2) to the voice-coil 
     prediction  x-    = A_d x_hat + B_d v,  v = [u_obs, d]                          (Eq. 14)
 
 ``M = (I - K D_u K_l)^-1`` resolves the algebraic loop of the accelerometer's feed-through
-(see :mod:`acc_bench.synthesis`).  ``u_obs`` is the model input the observer is told about:
+(see :mod:`acc_bench.synthesis.design` and :func:`acc_bench.loop.algebraic_loop_matrix`).  ``u_obs`` is the model input the observer is told about:
 ``u - u_ff`` (the feedback command, paper's approximation) or ``u`` (``observer_input="full"``),
 taken *after* saturation so the prediction uses what the coil was driven with.
 
@@ -31,14 +31,8 @@ from typing import Any, Literal
 import numpy as np
 
 from .errors import DataError, DesignError
-from .synthesis import (
-    Design,
-    Mode,
-    ObserverKind,
-    algebraic_loop_matrix,
-    controller_ss,
-    controller_structure,
-)
+from .loop import LoopOptions, Mode, ObserverKind, algebraic_loop_matrix, controller_ss, controller_structure, gain_constants
+from .synthesis import Design
 
 KalmanForm = Literal["steady_state", "time_varying"]
 
@@ -92,8 +86,7 @@ class ACCController:
     ) -> None:
         if not isinstance(design, Design):
             raise DesignError(f"design must be a synthesis.Design, got {type(design).__name__}")
-        if observer not in typing.get_args(ObserverKind):
-            raise DesignError(f"observer must be one of {typing.get_args(ObserverKind)}, got {observer!r}")
+        options = LoopOptions(observer=observer, mode=mode, td_enabled=td_enabled)
         if kalman_form not in typing.get_args(KalmanForm):
             raise DesignError(f"kalman_form must be one of {typing.get_args(KalmanForm)}, got {kalman_form!r}")
         if kalman_form == "time_varying" and observer != "kalman":
@@ -101,12 +94,14 @@ class ACCController:
         if u_max_v is not None and not (isinstance(u_max_v, (int, float)) and math.isfinite(u_max_v) and u_max_v > 0):
             raise DesignError(f"u_max_v must be a finite number > 0 or None, got {u_max_v!r}")
         self.design = design
-        self.observer = observer
-        self.mode = mode
-        self.td_enabled = bool(td_enabled)
+        #: the configuration (observer, mode, TD) as the loop functions take it
+        self.options = options
+        self.observer = options.observer
+        self.mode = options.mode
+        self.td_enabled = options.td_enabled
         self.u_max_v = None if u_max_v is None else float(u_max_v)
         self.kalman_form = kalman_form
-        st = controller_structure(design, mode=mode, td_enabled=td_enabled)
+        st = controller_structure(design, options)
         self._st = st
         self._full = design.observer_input == "full"
         self._current = design.feedthrough == "current"
@@ -135,23 +130,14 @@ class ACCController:
         self._kl0, self._kl1 = float(Kl[0, 0]), float(Kl[0, 1])
         K = design.observer_gain(observer)
         self._K_steady = K
-        self._gains_steady = self._gain_tuple(K)
+        self._gains_steady = gain_constants(design, K)
         self._gain_seq: list[tuple[float, ...]] = []
         if kalman_form == "time_varying" and st.use_fb:
             Ks = design.kalman.gain_sequence(Ad, Cd)
-            self._gain_seq = [self._gain_tuple(Kk) for Kk in Ks]
+            self._gain_seq = [gain_constants(design, Kk) for Kk in Ks]
         self.reset()
 
-    # ------------------------------------------------------------------ set-up helpers
-    def _gain_tuple(self, K: np.ndarray) -> tuple[float, ...]:
-        """(k0, k1, m00, m01, m10, m11, mk0, mk1) for one correction gain K (2, 1)."""
-        if self._current:
-            M = algebraic_loop_matrix(self.design, K)
-            MK = M @ K
-            return (float(K[0, 0]), float(K[1, 0]), float(M[0, 0]), float(M[0, 1]), float(M[1, 0]), float(M[1, 1]),
-                    float(MK[0, 0]), float(MK[1, 0]))
-        return (float(K[0, 0]), float(K[1, 0]), 1.0, 0.0, 0.0, 1.0, float(K[0, 0]), float(K[1, 0]))
-
+    # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Zero every state (TD, filters, observer prediction, previous input) and the gain clock."""
         self._x1 = 0.0
@@ -270,7 +256,7 @@ class ACCController:
 
     # ------------------------------------------------------------------ linear model, state, export
     def linear_ss(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Equivalent discrete linear system (no saturation), from :func:`synthesis.controller_ss`.
+        """Equivalent discrete linear system (no saturation), from :func:`acc_bench.loop.controller_ss`.
 
         Inputs ``[a_base_meas, a_payload_meas]``, output volts; state in the order of
         :attr:`state`.  With ``td_enabled`` the TD enters in its linear regime (exact while the
@@ -278,7 +264,7 @@ class ACCController:
         """
         if self.kalman_form == "time_varying":
             raise DesignError("linear_ss: the time-varying Kalman filter is not time invariant; use kalman_form='steady_state'")
-        return controller_ss(self.design, observer=self.observer, mode=self.mode, td_enabled=self.td_enabled)
+        return controller_ss(self.design, self.options)
 
     @property
     def state_layout(self) -> dict[str, slice]:

@@ -29,10 +29,12 @@ import time
 import numpy as np
 
 from acc_bench import closedloop as cl
+from acc_bench import closedloop_kernel as ck
 from acc_bench.controller import ACCController
 from acc_bench.bench import SensorConfig, SimConfig
 from acc_bench.plant import Plant
-from acc_bench.synthesis import PAPER_R, design_from_plant
+from acc_bench.constants import paper
+from acc_bench.synthesis import design_from_plant
 
 FS = 5000.0
 
@@ -50,7 +52,7 @@ def bench(n: int = 2_000_000) -> list[tuple[str, int, float]]:
     plant = Plant(0.76, 3.74e4, 9.5, 4.5)
     sensor = SensorConfig(noise_mean=-0.0056, noise_var=0.0057)
     cfg = SimConfig(truth=plant, fs_hz=FS, io_delay_samples=1, sensors={"base_acc": sensor, "payload_acc": sensor})
-    design = design_from_plant(plant, fs_hz=FS, R=PAPER_R, q=1e-3)
+    design = design_from_plant(plant, fs_hz=FS, R=paper().noise_var, q=1e-3)
     ctl = ACCController(design, observer="kalman", mode="acc")
     t = np.arange(n) / FS
     v = np.sin(2 * np.pi * (10.0 + 90.0 * (t % 4.0) / 4.0) * (t % 4.0))  # a 10-100 Hz chirp, 4 s period
@@ -61,11 +63,11 @@ def bench(n: int = 2_000_000) -> list[tuple[str, int, float]]:
     rng = np.random.default_rng(0)
     rows.append(("fast, linear (simulate, noise on)", n, best_of(lambda: cl.simulate(cfg, ctl, v, rng=rng))))
 
-    st = cl._setup(cfg, ctl, v, check_block_samples=1000, saturation_stop_fraction=None)
-    shaker = cl._get_shaker_kernel(st.Ap.shape[0])
-    kernel = cl._get_fast_kernel(st.Ac.shape[0], int(st.ip[cl._I_NF]))
+    st = ck.kernel_setup(cfg, ctl, v, check_block_samples=1000, saturation_stop_fraction=None)
+    shaker = ck.shaker_kernel(st.Ap.shape[0])
+    kernel = ck.fast_kernel(st.Ac.shape[0], int(st.ip[ck.I_NF]))
     out = np.zeros((5, n))
-    stats = np.zeros(cl._NS, dtype=np.int64)
+    stats = np.zeros(ck.N_STATS, dtype=np.int64)
     zeros, y_sb, y_sp = np.zeros(n), np.empty(n), np.empty(n)
 
     def compiled_only() -> None:
@@ -87,7 +89,7 @@ def bench(n: int = 2_000_000) -> list[tuple[str, int, float]]:
 
     import control
 
-    A, B, C, D = cl.closed_loop_ss(cfg, ctl)
+    A, B, C, D = cl.bench_loop_ss(cfg, ctl)
     sys_d = control.ss(A, B, C, D, 1.0 / FS)
     n_fr = min(n, 400_000)
     U = np.vstack([v[:n_fr], np.zeros(n_fr), np.zeros(n_fr)])

@@ -15,7 +15,8 @@ import numpy as np
 
 from acc_bench.controller import ACCController
 from acc_bench.plant import Plant
-from acc_bench.synthesis import PAPER_R, design_from_plant
+from acc_bench.constants import paper
+from acc_bench.synthesis import design_from_plant
 
 
 def bench(n_samples: int = 50_000, repeats: int = 3) -> list[tuple[str, float]]:
@@ -25,7 +26,7 @@ def bench(n_samples: int = 50_000, repeats: int = 3) -> list[tuple[str, float]]:
     a_p = rng.normal(size=n_samples)
     rows = []
     for obs_input, feedthrough in itertools.product(("feedback", "full"), ("current", "previous")):
-        design = design_from_plant(plant, fs_hz=5000.0, R=PAPER_R, observer_input=obs_input, feedthrough=feedthrough)
+        design = design_from_plant(plant, fs_hz=5000.0, R=paper().noise_var, observer_input=obs_input, feedthrough=feedthrough)
         for observer, mode, td in (("kalman", "acc", True), ("luenberger", "acc", True), ("kalman", "acc", False),
                                    ("kalman", "feedforward", True), ("kalman", "feedback", False)):
             ctl = ACCController(design, observer=observer, mode=mode, td_enabled=td, u_max_v=10.0)

@@ -9,19 +9,17 @@ import numpy as np
 import pytest
 
 from acc_bench import closedloop as cl
-from acc_bench.controller import ACCController
 from acc_bench.bench import SensorConfig, SimConfig, discrete_model
+from acc_bench.constants import paper
+from acc_bench.controller import ACCController
 from acc_bench.errors import DataError, DesignError, UnstableError
+from acc_bench.loop import LoopOptions, design_loop_gain
 from acc_bench.lti import simulate_lti
 from acc_bench.plant import Plant
 from acc_bench.signals import log_sweep
-from acc_bench.synthesis import (
-    PAPER_R,
-    design_from_plant,
-    feedforward_formula,
-    feedforward_transmissibility,
-    loop_gain as synthesis_loop_gain,
-)
+from acc_bench.synthesis import design_from_plant, feedforward_formula, feedforward_transmissibility
+
+PAPER_R = paper().noise_var
 
 FS = 5000.0
 PAPER = Plant(0.76, 3.74e4, 9.5, 4.5)
@@ -156,7 +154,7 @@ def test_closed_loop_ss_equals_simulation(design, delay):
     v = drives(n)["random"]
     rec = cl.simulate(cfg, ctl, v, rng=np.random.default_rng(9))
     nb, npay = cl.sensor_noise(cfg, n, rng=np.random.default_rng(9))
-    A, B, C, D = cl.closed_loop_ss(cfg, ctl)
+    A, B, C, D = cl.bench_loop_ss(cfg, ctl)
     y, _ = simulate_lti(A, B, C, D, np.column_stack([v, nb, npay]), method="loop")
     # linear regime (no clip, no ADC range reached, TD linear): equal to rounding
     assert rec.n_td_nonlinear == 0 and rec.n_overload_payload == 0
@@ -261,12 +259,12 @@ def test_td_nonlinear_samples_counted():
 # ------------------------------------------------------------------ stability
 def test_loop_gain_matches_synthesis_at_zero_delay(design):
     # d = 0 and the matched SDOF truth: the bench's coil path is the ZOH plant with its
-    # feed-through, which synthesis.loop_gain uses ("current" timing)
+    # feed-through, which loop.design_loop_gain uses ("current" timing)
     f = np.geomspace(1.0, 2000.0, 400)
     for obs in ("kalman", "luenberger"):
         ctl = ACCController(design, observer=obs)
-        L = cl.loop_gain(bench(delay=0, noise=False), ctl, f)
-        L_syn = synthesis_loop_gain(design, f, observer=obs)
+        L = cl.bench_loop_gain(bench(delay=0, noise=False), ctl, f)
+        L_syn = design_loop_gain(design, f, LoopOptions(observer=obs))
         assert np.max(np.abs(L - L_syn) / np.abs(L_syn)) <= 1e-9
 
 

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 import scipy.signal
 
+from acc_bench import loop
 from acc_bench import synthesis as S
+from acc_bench.constants import paper
 from acc_bench.controller import ACCController
 from acc_bench.errors import DataError, DesignError
 from acc_bench.plant import Plant, zoh
@@ -23,7 +25,8 @@ N = 2000
 @pytest.fixture(scope="module")
 def designs() -> dict[tuple[str, str], S.Design]:
     return {
-        (oi, ft): S.design_from_plant(PAPER, fs_hz=FS, R=S.PAPER_R, observer_input=oi, feedthrough=ft)
+        (oi, ft): S.design_from_plant(PAPER, fs_hz=FS, R=paper().noise_var, q=paper().kalman_q, observer_input=oi,
+                                      feedthrough=ft)
         for oi, ft in itertools.product(("feedback", "full"), ("current", "previous"))
     }
 
@@ -133,7 +136,7 @@ def test_td_linear_regime_small_steps(designs):
 @pytest.mark.parametrize("target", [10.0, -3.0])
 def test_td_saturated_regime_time_optimal(target):
     r = 1e4  # m/s^4: a 10 m/s^2 step is far outside the linear region r h0^2 = 1.6e-3
-    d = S.design_from_plant(PAPER, fs_hz=FS, R=S.PAPER_R, td_r=r)
+    d = S.design_from_plant(PAPER, fs_hz=FS, R=paper().noise_var, q=paper().kalman_q, td_r=r)
     ctl = ACCController(d, mode="feedforward", td_enabled=True)
     sl = ctl.state_layout["td"]
     h = 1 / FS
@@ -182,7 +185,7 @@ def test_algebraic_loop_solved(designs, observer):
         resid = xh - (xm + K[:, 0] * (z - Cd[0] @ xm - Dd[0, 0] * u))
         assert np.max(np.abs(resid)) <= 1e-10 * np.max(np.abs(xh))
     # the loop matters: ignoring it (using x- + K (z - C x-) and then u) gives another estimate
-    M = S.algebraic_loop_matrix(d, K)
+    M = loop.algebraic_loop_matrix(d, K)
     assert np.max(np.abs(M - np.eye(2))) > 1e-3
 
 
@@ -288,7 +291,10 @@ def test_closed_loop_ss_equals_kernel_in_the_loop(designs, feedthrough, observer
         out[k] = (z - noise[k], u)
         xp = Ap @ xp + Bp[:, 0] * u + Bp[:, 1] * dforce[k]
         u_prev = u
-    Acl, Bcl, Ccl, Dcl = S.closed_loop_ss(d, observer=observer, plant=true)
+    Acl, Bcl, Ccl, Dcl = loop.design_loop_ss(d, loop.LoopOptions(observer=observer), plant=true)
+    # inputs [d_force, a_base, n_base, n_payload] -> [d, a_b, noise]; outputs [payload_true, u]
+    Bcl, Dcl = Bcl[:, [0, 1, 3]], Dcl[:, [0, 1, 3]]
+    Ccl, Dcl = Ccl[[3, 4]], Dcl[[3, 4]]
     w = np.c_[dforce, a_b, noise]
     x = np.zeros(Acl.shape[0])
     ref = np.empty((n, 2))

@@ -1,4 +1,5 @@
-"""Tests of the evaluation: configurations, metrics, thresholds, the uncertainty and estimator studies."""
+"""Tests of the evaluation: configurations, metrics and thresholds (acc_bench.metrics), the uncertainty
+and estimator studies (acc_bench.studies)."""
 
 from __future__ import annotations
 
@@ -10,12 +11,16 @@ import numpy as np
 import pytest
 
 from acc_bench import closedloop as cl
-from acc_bench import evaluate as ev
+from acc_bench import metrics as ev
+from acc_bench import studies
 from acc_bench.bench import SensorConfig, SimConfig
+from acc_bench.constants import paper
 from acc_bench.errors import DataError, DesignError
 from acc_bench.plant import Plant
 from acc_bench.signals import log_sweep
-from acc_bench.synthesis import PAPER_R, design_from_plant
+from acc_bench.synthesis import design_from_plant
+
+PAPER_R = paper().noise_var
 
 FS = 5000.0
 PAPER = Plant(0.76, 3.74e4, 9.5, 4.5)
@@ -29,7 +34,7 @@ def paper_bench(**kw) -> SimConfig:
 
 @pytest.fixture(scope="module")
 def designs():
-    return ev.study_designs(PAPER, R=PAPER_R, fs_hz=FS, q_values=(1e-3, 1e-6))
+    return studies.study_designs(PAPER, R=PAPER_R, fs_hz=FS, q_values=(1e-3, 1e-6))
 
 
 @pytest.fixture(scope="module")
@@ -63,9 +68,9 @@ def test_configuration_errors(designs):
     with pytest.raises(DesignError, match="repeated Kalman q"):
         ev.configurations([designs[0], designs[0]])
     with pytest.raises(DataError, match="model_error"):
-        ev.scaled_model(PAPER, 1.5)
-    assert ev.scaled_model(PAPER, 0.2).k_n_per_m == pytest.approx(0.8 * PAPER.k_n_per_m, rel=1e-15)
-    assert ev.scaled_model(PAPER, 0.2).ku_n_per_v == PAPER.ku_n_per_v
+        studies.scaled_model(PAPER, 1.5)
+    assert studies.scaled_model(PAPER, 0.2).k_n_per_m == pytest.approx(0.8 * PAPER.k_n_per_m, rel=1e-15)
+    assert studies.scaled_model(PAPER, 0.2).ku_n_per_v == PAPER.ku_n_per_v
 
 
 # ------------------------------------------------------------------ metrics on synthetic data
@@ -200,8 +205,8 @@ def test_metrics_from_frfs(long_evaluation):
 # ------------------------------------------------------------------ uncertainty study
 def test_uncertainty_study_grid():
     sweep = log_sweep(10.0, 100.0, fs_hz=FS, amplitude_v=1.0, duration_s=2.0, fade_s=0.05, n_periods=4)
-    st = ev.uncertainty_study(paper_bench(), sweep, R=PAPER_R, rng=np.random.default_rng(3),
-                              model_errors=(0.0, 0.2), noise=(False, True), q_values=(1e-3, 1e-6))
+    st = studies.uncertainty_study(paper_bench(), sweep, R=PAPER_R, rng=np.random.default_rng(3),
+                                   model_errors=(0.0, 0.2), noise=(False, True), q_values=(1e-3, 1e-6))
     assert len(st.cases) == 4 and len(st.rows()) == 20
     assert {(c.model_error, c.noise) for c in st.cases} == {(0.0, False), (0.0, True), (0.2, False), (0.2, True)}
     for c in st.cases:
@@ -219,21 +224,21 @@ def test_uncertainty_study_grid():
 # ------------------------------------------------------------------ estimator study
 def test_normalised_error():
     z = np.array([1.0, -2.0, 2.0])
-    assert ev.normalised_error(z * 1.1, z) == pytest.approx(0.1, rel=1e-12)
-    assert ev.normalised_error(z, z) == 0.0
+    assert studies.normalised_error(z * 1.1, z) == pytest.approx(0.1, rel=1e-12)
+    assert studies.normalised_error(z, z) == 0.0
 
 
 def test_observer_tracks_exactly_without_noise_or_error(designs):
     # matched model, no noise, both at rest at t = 0: the Luenberger estimate is the true state
     cfg = SimConfig(truth=PAPER, fs_hz=FS, shaker_amplifier_hz=None)
-    st = ev.estimator_study(cfg, rng=np.random.default_rng(0), freqs_hz=(25.0,), model_errors=(0.0,), noise_var=0.0,
-                            duration_s=0.5)
+    st = studies.estimator_study(cfg, rng=np.random.default_rng(0), freqs_hz=(25.0,), model_errors=(0.0,),
+                                 noise_var=0.0, duration_s=0.5)
     for r in st.rows:
         assert r.e_acc <= 1e-9 and r.e_vel <= 1e-9 and r.e_disp <= 1e-9, r
 
 
 def test_estimator_study_against_paper():
-    st = ev.estimator_study(paper_bench(), rng=np.random.default_rng(4))
+    st = studies.estimator_study(paper_bench(), rng=np.random.default_rng(4))
     assert len(st.rows) == 2 * 4 * 3
     assert st.estimators == ("kalman_q1e-06", "kalman_q1e-03", "luenberger")
     g = st.get
@@ -264,9 +269,10 @@ def test_plots_render(long_evaluation):
     from acc_bench.plots import evaluate as pe
 
     sweep = log_sweep(10.0, 100.0, fs_hz=FS, amplitude_v=1.0, duration_s=1.0, fade_s=0.05, n_periods=3)
-    st = ev.uncertainty_study(paper_bench(), sweep, R=PAPER_R, rng=np.random.default_rng(3), model_errors=(0.0, 0.2),
-                              noise=(False, True), q_values=(1e-3,), kinds=("passive", "proposed"))
-    es = ev.estimator_study(paper_bench(), rng=np.random.default_rng(0), duration_s=0.5)
+    st = studies.uncertainty_study(paper_bench(), sweep, R=PAPER_R, rng=np.random.default_rng(3),
+                                   model_errors=(0.0, 0.2), noise=(False, True), q_values=(1e-3,),
+                                   kinds=("passive", "proposed"))
+    es = studies.estimator_study(paper_bench(), rng=np.random.default_rng(0), duration_s=0.5)
     figs = [pe.plot_transmissibility(long_evaluation), pe.plot_transmissibility(long_evaluation, show_coherence=False),
             pe.plot_metrics(long_evaluation), pe.plot_uncertainty(st), pe.plot_estimator_study(es)]
     n_axes = [2, 1, 2, 4, 6]

@@ -11,19 +11,22 @@ import numpy as np
 import pytest
 import scipy.signal
 
+from acc_bench import loop
 from acc_bench import synthesis as S
-from acc_bench.errors import DesignError, ProtocolError, UnstableError
+from acc_bench.constants import paper
+from acc_bench.errors import DesignError, UnstableError
+from acc_bench.loop import LoopOptions
 from acc_bench.plant import Plant, zoh
 
 PAPER = Plant(0.76, 3.74e4, 9.5, 4.5)
 FS = 5000.0
-DATA = Path(__file__).resolve().parents[1] / "data" / "paper_plant.toml"
 BAND = np.linspace(5.0, 200.0, 400)
 
 
 @pytest.fixture(scope="module")
 def design() -> S.Design:
-    return S.design_from_plant(PAPER, fs_hz=FS, R=S.PAPER_R)
+    # the paper's experiment: R and q = 5e-5 from its plant file
+    return S.design_from_plant(PAPER, fs_hz=FS, R=paper().noise_var, q=paper().kalman_q)
 
 
 # ====================================================================================== LQR
@@ -66,17 +69,17 @@ def test_lqr_discrete_matches_dlqr_and_tends_to_continuous():
 
 def test_lqr_bad_weights():
     with pytest.raises(DesignError, match="R_l must be positive definite"):
-        S.lqr_design(PAPER, R_l=0.0)
+        S.lqr_design(PAPER, fs_hz=FS, R_l=0.0)
     with pytest.raises(DesignError, match="R_l must be positive definite"):
-        S.lqr_design(PAPER, R_l=-1.0)
+        S.lqr_design(PAPER, fs_hz=FS, R_l=-1.0)
     with pytest.raises(DesignError, match="Q_l must be positive semi-definite"):
-        S.lqr_design(PAPER, Q_l=np.diag([1000.0, -1.0]))
+        S.lqr_design(PAPER, fs_hz=FS, Q_l=np.diag([1000.0, -1.0]))
     with pytest.raises(DesignError, match="Q_l must be symmetric"):
-        S.lqr_design(PAPER, Q_l=[[1.0, 2.0], [0.0, 1.0]])
+        S.lqr_design(PAPER, fs_hz=FS, Q_l=[[1.0, 2.0], [0.0, 1.0]])
     with pytest.raises(DesignError, match="Q_l must not be zero"):
-        S.lqr_design(PAPER, Q_l=0.0)
+        S.lqr_design(PAPER, fs_hz=FS, Q_l=0.0)
     with pytest.raises(DesignError, match="gain_form"):
-        S.lqr_design(PAPER, gain_form="hybrid")  # type: ignore[arg-type]
+        S.lqr_design(PAPER, fs_hz=FS, gain_form="hybrid")  # type: ignore[arg-type]
 
 
 # ====================================================================================== Kalman filter
@@ -102,7 +105,7 @@ def test_kalman_time_varying_converges(design):
     assert np.max(np.abs(Ks_long[-1] - kf.K_filter)) <= 1e-11 * np.max(np.abs(kf.K_filter))
     assert not np.allclose(Ks[0], kf.K_filter, rtol=1e-3)  # it really starts elsewhere
     # a different q converges to its own steady state
-    kf2 = S.kalman_design(PAPER, fs_hz=FS, R=S.PAPER_R, q=1e-6, p0=1e-4)
+    kf2 = S.kalman_design(PAPER, fs_hz=FS, R=paper().noise_var, q=1e-6, p0=1e-4)
     Ks2 = kf2.gain_sequence(Ad, Cd)
     assert np.max(np.abs(Ks2[-1] - kf2.K_filter)) <= 1e-10 * np.max(np.abs(kf2.K_filter))
 
@@ -138,7 +141,7 @@ def test_kalman_bad_input():
     with pytest.raises(DesignError, match="not observable"):
         S.kalman_steady_state(np.diag([0.5, 0.9]), np.array([[1.0, 0.0]]), 1e-3, 0.01)
     with pytest.raises(DesignError, match="R must be a finite number > 0"):
-        S.kalman_design(PAPER, R=-1.0)
+        S.kalman_design(PAPER, fs_hz=FS, R=-1.0)
 
 
 # ====================================================================================== Luenberger
@@ -159,9 +162,9 @@ def test_luenberger_bad_input():
         S.luenberger_gain(np.diag([0.5, 0.9]), np.array([[1.0, 0.0]]), np.array([0.1, 0.2]))
     with pytest.raises(DesignError, match="inside the unit circle"):
         S.luenberger_gain(np.eye(2) * 0.5, np.array([[1.0, 1.0]]), np.array([0.1, 1.2]))
-    lqr = S.lqr_design(PAPER)
+    lqr = S.lqr_design(PAPER, fs_hz=FS)
     with pytest.raises(DesignError, match="Nyquist"):
-        S.luenberger_design(PAPER, lqr, speed_factor=200.0)
+        S.luenberger_design(PAPER, lqr, fs_hz=FS, speed_factor=200.0)
 
 
 def test_observability_rank():
@@ -209,17 +212,17 @@ def test_feedforward_only_formula_within_0p1_db(design):
     # issue: |T_ff| = |G_aa| |1 - (s/(s+a))^(2n)| within 0.1 dB over 5-200 Hz, matched model.
     # Discrete FOH feedforward, ideal D/A: the only error is the discretisation.
     T = S.feedforward_transmissibility(design, BAND, dac="ideal")
-    want = S.feedforward_formula(PAPER, BAND, alpha_rad_per_s=S.PAPER_ALPHA_RAD_PER_S, n=2)
+    want = S.feedforward_formula(PAPER, BAND, alpha_rad_per_s=S.DEFAULT_ALPHA_RAD_PER_S, n=2)
     assert np.max(np.abs(20 * np.log10(np.abs(T) / np.abs(want)))) < 0.1
 
 
 def test_feedforward_bad_input():
     with pytest.raises(DesignError, match="n .weak-integrator order. must be an integer >= 1"):
-        S.feedforward_design(PAPER, n=0)
+        S.feedforward_design(PAPER, fs_hz=FS, n=0)
     with pytest.raises(DesignError, match="alpha_rad_per_s must be a finite number > 0"):
-        S.feedforward_design(PAPER, alpha_rad_per_s=-1.0)
+        S.feedforward_design(PAPER, fs_hz=FS, alpha_rad_per_s=-1.0)
     with pytest.raises(DesignError, match="method"):
-        S.feedforward_design(PAPER, method="matched")  # type: ignore[arg-type]
+        S.feedforward_design(PAPER, fs_hz=FS, method="matched")  # type: ignore[arg-type]
     with pytest.raises(DesignError, match="fs_hz must be a finite number > 0"):
         S.feedforward_design(PAPER, fs_hz=0.0)
     with pytest.raises(DesignError, match="plant parameter k_n_per_m"):
@@ -270,7 +273,7 @@ def test_paper_design_stable(design):
     rep = design.stability_for("kalman")
     assert rep.eigenvalues.size == 10
     # feedforward poles exp(-alpha T) are among the closed-loop eigenvalues
-    assert np.min(np.abs(rep.eigenvalues - math.exp(-S.PAPER_ALPHA_RAD_PER_S / FS))) < 1e-3
+    assert np.min(np.abs(rep.eigenvalues - math.exp(-S.DEFAULT_ALPHA_RAD_PER_S / FS))) < 1e-3
 
 
 def test_margins_against_root_finding(design):
@@ -285,14 +288,14 @@ def test_margins_against_root_finding(design):
     Ad, Bd = zoh(A, B, dt)
     f = np.geomspace(1.0, FS / 2 * 0.999, 4000)
     for obs in ("kalman", "luenberger"):
-        Ac, Bc, Cc, Dc = S.controller_ss(design, observer=obs, mode="feedback", td_enabled=False)
+        Ac, Bc, Cc, Dc = loop.controller_ss(design, LoopOptions(observer=obs, mode="feedback", td_enabled=False))
         L_ct = -control.ss(Ac, Bc[:, 1:], Cc, Dc[:, 1:], dt) * control.ss(Ad, Bd, C, D, dt)
         resp = control.frequency_response(L_ct, 2 * np.pi * f)
-        L = S.loop_gain(design, f, observer=obs)
+        L = loop.design_loop_gain(design, f, LoopOptions(observer=obs))
         assert np.allclose(L, resp.complex, rtol=1e-9, atol=0)
 
         def Lf(x):
-            return S.loop_gain(design, [x], observer=obs)[0]
+            return loop.design_loop_gain(design, [x], LoopOptions(observer=obs))[0]
 
         rep = design.stability_for(obs)
         mag = np.abs(L) - 1
@@ -319,8 +322,9 @@ def test_closed_loop_eigs_independent_check(design):
     # spectral radius from the closed loop against the loop-gain picture: 1 + L has no zero
     # outside the unit circle <=> the closed-loop characteristic polynomial is Schur
     for obs in ("kalman", "luenberger"):
-        A, _, _, _ = S.closed_loop_ss(design, observer=obs, mode="feedback", td_enabled=False)
-        Ac, _, _, _ = S.controller_ss(design, observer=obs, mode="feedback", td_enabled=False)
+        options = LoopOptions(observer=obs, mode="feedback", td_enabled=False)
+        A, _, _, _ = loop.design_loop_ss(design, options)
+        Ac, _, _, _ = loop.controller_ss(design, options)
         assert A.shape[0] == 2 + Ac.shape[0]
         assert np.max(np.abs(np.linalg.eigvals(A))) < 1.0
 
@@ -328,7 +332,7 @@ def test_closed_loop_eigs_independent_check(design):
 def test_check_stability_refuses_unstable(design):
     # the Luenberger loop has ~7 dB gain margin: a coil 3x stronger than modelled destabilises it
     strong = PAPER.scaled(ku_factor=3.0)
-    rep = S.stability_analysis(design, observer="luenberger", plant=strong)
+    rep = S.stability_analysis(design, LoopOptions(observer="luenberger"), plant=strong)
     assert not rep.stable and rep.spectral_radius > 1
     with pytest.raises(UnstableError, match=r"luenberger_acc closed loop is unstable: spectral radius") as exc:
         S.check_stability(rep)
@@ -342,7 +346,7 @@ def test_check_stability_refuses_unstable(design):
 
 def test_design_from_plant_refuses_unstable_and_allows_it():
     # a feedback gain far too large for the sample rate (continuous gains applied at 5 kHz)
-    kw = dict(fs_hz=FS, R=S.PAPER_R, Q_l=np.diag([1e4, 1e6]), R_l=1e-6, luenberger_speed=1e-3)
+    kw = dict(fs_hz=FS, R=paper().noise_var, Q_l=np.diag([1e4, 1e6]), R_l=1e-6, luenberger_speed=1e-3)
     with pytest.raises(UnstableError, match="closed loop is unstable"):
         S.design_from_plant(PAPER, **kw)
     d = S.design_from_plant(PAPER, allow_unstable=True, **kw)
@@ -387,7 +391,7 @@ def test_design_round_trip(design):
     back = S.Design.from_arrays(_as_read_back(arrays))
     _assert_same(design, back)
     # and the options round-trip as well
-    d2 = S.design_from_plant(PAPER, R=S.PAPER_R, observer_input="full", feedthrough="previous", ff_method="tustin",
+    d2 = S.design_from_plant(PAPER, fs_hz=FS, R=paper().noise_var, observer_input="full", feedthrough="previous", ff_method="tustin",
                              prewarp_hz=35.0, gain_form="discrete")
     _assert_same(d2, S.Design.from_arrays(_as_read_back(d2.to_arrays())))
 
@@ -401,30 +405,31 @@ def test_design_from_arrays_errors(design):
         S.Design.from_arrays(arrays)
 
 
-def test_load_paper_plant_file():
-    plant, R, extras = S.load_plant_file(DATA)
-    assert plant == PAPER
-    assert R == 0.0057
-    assert extras["fs_hz"] == 5000.0 and extras["kalman_q"] == 5e-5 and extras["kalman_q_sim"] == [1e-3, 1e-6]
+def test_design_keeps_its_scalar_q():
+    # the Kalman filter keeps the q it was designed with (Q = q I), stored with the design
+    d = S.design_from_plant(PAPER, fs_hz=FS, R=paper().noise_var, q=1e-6)
+    assert d.kalman.q == 1e-6 and np.array_equal(d.kalman.Q, 1e-6 * np.eye(2))
+    assert S.Design.from_arrays(_as_read_back(d.to_arrays())).kalman.q == 1e-6
+    # a diagonal: its mean names the design
+    assert S.kalman_design(PAPER, fs_hz=FS, R=0.0057, q=[1e-3, 3e-3]).q == pytest.approx(2e-3, rel=1e-15)
 
 
-def test_load_plant_file_errors(tmp_path):
-    good = DATA.read_text()
-    bad = tmp_path / "bad.toml"
-    bad.write_text(good + "\nstiffness = 3\n")
-    with pytest.raises(ProtocolError, match=r"bad\.toml: unknown key 'stiffness'"):
-        S.load_plant_file(bad)
-    bad.write_text(good.replace("c_ns_per_m = 9.5", ""))
-    with pytest.raises(ProtocolError, match="missing key 'c_ns_per_m'"):
-        S.load_plant_file(bad)
-    bad.write_text(good.replace("m_kg = 0.76", "m_kg = -0.76"))
-    with pytest.raises(ProtocolError, match="m_kg must be a finite number > 0"):
-        S.load_plant_file(bad)
-    bad.write_text("m_kg = [")
-    with pytest.raises(ProtocolError, match="not valid TOML"):
-        S.load_plant_file(bad)
-    with pytest.raises(ProtocolError, match="cannot read"):
-        S.load_plant_file(tmp_path / "missing.toml")
+def test_schema_1_design_reads_with_q_derived(design):
+    # schema 1 (e.g. data/golden_run.h5) has no kalman/q: it is derived from diag(Q) on read
+    arrays = _as_read_back(design.to_arrays())
+    del arrays["kalman/q"]
+    arrays["schema_version"] = np.asarray(1)
+    back = S.Design.from_arrays(arrays)
+    assert back.kalman.q == float(np.mean(np.diag(design.kalman.Q)))
+    _assert_same(design, back)
+
+
+def test_golden_run_design_reads():
+    from acc_bench.store.design import read_design
+
+    golden = Path(__file__).resolve().parents[1] / "data" / "golden_run.h5"
+    d = read_design(golden)
+    assert d.kalman.q == float(np.mean(np.diag(d.kalman.Q))) and d.kalman.q > 0
 
 
 def test_design_bode_figure(design, tmp_path):
