@@ -147,6 +147,18 @@ class FRF:
                    sigma=sigma, rel_error=rel, excited=np.ones(n, dtype=bool) if excited is None else excited,
                    meta=dict(meta or {}))
 
+    def to_frd(self, *, excited_only: bool = True) -> Any:
+        """This FRF as a ``control.FrequencyResponseData`` (SISO, ``omega = 2 pi freq_hz`` in rad/s;
+        python-control is imported here, on use).
+
+        Lines with a non-finite ``H`` are left out, and with ``excited_only`` the lines the input
+        did not drive; e.g. ``control.stability_margins(frf.to_frd())`` on a measured loop gain.
+        """
+        import control
+
+        keep = np.isfinite(self.H) & (self.excited if excited_only else True)
+        return control.frd(self.H[keep], 2 * np.pi * self.freq_hz[keep])
+
 
 #: Why a line is left out of a fit, in the order lines are counted (each under its first reason).
 EXCLUSION_REASONS = ("dc", "band", "not_excited", "flagged", "coherence", "mask", "non_finite")
