@@ -418,16 +418,9 @@ def discrete_model(config: SimConfig) -> StateSpaceModel:
     """The ZOH discretisation of :func:`continuous_model` at ``config.fs_hz``.
 
     ``x[k+1] = A_d x[k] + B_d u[k]``, ``y[k] = C x[k] + D u[k]``, where ``u[k]`` is the DAC value
-    acting during sample k (``io_delay_samples`` after it was commanded).
-
-    Parameters
-    ----------
-    config : the bench.
-
-    Returns
-    -------
-    StateSpaceModel
-        The same states, inputs, outputs, ``C`` and ``D`` as the continuous model.
+    acting during sample k (``io_delay_samples`` after it was commanded).  Returns a
+    :class:`StateSpaceModel` with the continuous model's states, inputs, outputs, ``C`` and ``D``
+    for the bench ``config`` sampled at its ``fs_hz``.
     """
     model = continuous_model(config)
     Ad, Bd = zoh(model.A, model.B, 1.0 / config.fs_hz)

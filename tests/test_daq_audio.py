@@ -28,7 +28,7 @@ import pytest
 from backend_contract import BackendContract
 from jack_plant import plant_filters
 
-from acc_bench.daq import audio
+from acc_bench.daq import audio, audio_config
 from acc_bench.daq.base import open_backend
 from acc_bench.errors import BackendError, DataError, ProtocolError
 from conftest import needs
@@ -55,27 +55,27 @@ CHANNEL_MAP = {"outputs": {"shaker": 0, "coil": 1}, "inputs": {"base_acc": 1, "p
 # ============================================================================ without JACK
 def test_loopback_lag_finds_a_known_delay_to_the_sample():
     rng = np.random.default_rng(1)
-    chirp = audio.loopback_chirp(FS_HZ, level=0.5)
+    chirp = audio_config.loopback_chirp(FS_HZ, level=0.5)
     for true_lag, gain in ((0, 1.0), (1061, 0.3), (4321, -0.8)):
         rx = np.zeros(chirp.size + 6000)
         rx[true_lag : true_lag + chirp.size] = gain * chirp
         rx += 0.01 * rng.standard_normal(rx.size)  # SNR about 20 dB at gain 0.3
-        lag, rho = audio.loopback_lag(chirp, rx, max_lag=6000)
+        lag, rho = audio_config.loopback_lag(chirp, rx, max_lag=6000)
         # exact: the chirp's autocorrelation peak is a few samples wide and 20 dB above the noise
         assert lag == true_lag
         assert np.sign(rho) == np.sign(gain) and abs(rho) > 0.9  # an inverting loopback is still found
-    lag, rho = audio.loopback_lag(chirp, 0.01 * rng.standard_normal(chirp.size + 6000), max_lag=6000)
+    lag, rho = audio_config.loopback_lag(chirp, 0.01 * rng.standard_normal(chirp.size + 6000), max_lag=6000)
     assert abs(rho) < 0.2  # noise alone: far under the default acceptance of 0.5
 
 
 def test_loopback_lag_rejects_a_record_shorter_than_the_probe():
     with pytest.raises(DataError, match="shorter"):
-        audio.loopback_lag(np.ones(100), np.ones(50), max_lag=10)
+        audio_config.loopback_lag(np.ones(100), np.ones(50), max_lag=10)
 
 
 def test_config_validates_channel_map_and_calibration():
     good = dict(fs_hz=FS_HZ, **CALIBRATION, **CHANNEL_MAP)
-    cfg = audio.AudioConfig(**good)
+    cfg = audio_config.AudioConfig(**good)
     assert cfg.n_device_inputs == 3 and cfg.n_device_outputs == 3
     assert cfg.input_range == {"base_acc": 20.0, "payload_acc": 20.0}  # 2 V / 0.1 V/(m/s^2)
     bad = [
@@ -89,7 +89,7 @@ def test_config_validates_channel_map_and_calibration():
     ]
     for change, message in bad:
         with pytest.raises(ProtocolError, match=message):
-            audio.AudioConfig(**{**good, **change})
+            audio_config.AudioConfig(**{**good, **change})
 
 
 def test_open_backend_rejects_unknown_options_and_missing_fs():
