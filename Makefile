@@ -43,7 +43,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
 
 paper-figures: $(STAMP)
-	$(BIN)/python -m acc_bench.figures --out figures
+	$(BIN)/acc-bench paper-figures --out figures
 
 clean:
 	rm -rf runs figures/*.png figures/*.pdf .pytest_cache

@@ -16,6 +16,7 @@ import numpy as np
 import scipy.signal
 import scipy.stats
 
+from . import validate
 from .errors import DataError
 
 __all__ = ["NoiseStats", "characterise_noise", "MIN_SAMPLES", "Z95"]
@@ -234,12 +235,7 @@ def characterise_noise(
     bad = ~np.isfinite(x)
     if np.any(bad):
         raise DataError(f"noise record has {int(bad.sum())} non-finite samples (first at index {int(np.argmax(bad))})")
-    try:
-        fs = float(fs_hz)
-    except (TypeError, ValueError):
-        raise DataError(f"fs_hz must be a number, got {fs_hz!r}") from None
-    if not (math.isfinite(fs) and fs > 0):
-        raise DataError(f"fs_hz must be a finite sample rate > 0, got {fs_hz!r}")
+    fs = validate.sample_rate(fs_hz)
     fc = fs if control_fs_hz is None else float(control_fs_hz)
     if not (math.isfinite(fc) and 0 < fc <= fs * (1 + 1e-12)):
         raise DataError(

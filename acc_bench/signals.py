@@ -34,6 +34,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from . import validate
 from .errors import DataError
 
 __all__ = [
@@ -113,30 +114,12 @@ class Excitation:
 
 
 # ----------------------------------------------------------------------------- validation
-def _positive(name: str, value: Any, *, allow_zero: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise DataError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise DataError(f"{name} must be a finite number {bound}, got {value!r}")
-    return v
-
-
-def _count(name: str, value: Any, *, lo: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
-        raise DataError(f"{name} must be an integer >= {lo}, got {value!r}")
-    return int(value)
-
-
 def _band(lo_name: str, lo: Any, hi_name: str, hi: Any, fs_hz: float) -> tuple[float, float]:
-    lo_v = _positive(lo_name, lo)
-    hi_v = _positive(hi_name, hi)
+    lo_v = validate.positive(lo_name, lo)
+    hi_v = validate.positive(hi_name, hi)
     if not lo_v < hi_v:
         raise DataError(f"{lo_name} must be < {hi_name}, got {lo_v!r} >= {hi_v!r}")
-    if not hi_v < fs_hz / 2:
-        raise DataError(f"{hi_name} must be below the Nyquist frequency fs_hz/2 = {fs_hz / 2:g} Hz, got {hi_v!r}")
+    validate.below_nyquist(hi_name, hi_v, fs_hz)
     return lo_v, hi_v
 
 
@@ -183,20 +166,20 @@ def _sweep(
     fade_s: float,
     n_periods: int,
 ) -> Excitation:
-    fs_hz = _positive("fs_hz", fs_hz)
+    fs_hz = validate.sample_rate(fs_hz)
     f1, f2 = _band("f_start_hz", f_start_hz, "f_stop_hz", f_stop_hz, fs_hz)
-    amplitude_v = _positive("amplitude_v", amplitude_v)
-    fade_s = _positive("fade_s", fade_s, allow_zero=True)
-    n_periods = _count("n_periods", n_periods)
+    amplitude_v = validate.positive("amplitude_v", amplitude_v)
+    fade_s = validate.positive("fade_s", fade_s, allow_zero=True)
+    n_periods = validate.integer("n_periods", n_periods, lo=1)
     if (duration_s is None) == (rate is None):
         raise DataError(
             f"give exactly one of duration_s and {rate_name}, got duration_s={duration_s!r}, {rate_name}={rate!r}"
         )
     if duration_s is None:
-        rate = _positive(rate_name, rate)
+        rate = validate.positive(rate_name, rate)
         requested_s = sweep_duration_s(f1, f2, rate=rate, law=law)
     else:
-        requested_s = _positive("duration_s", duration_s)
+        requested_s = validate.positive("duration_s", duration_s)
     n = int(round(requested_s * fs_hz))
     if n < 4:
         raise DataError(f"the sweep lasts {n} samples at fs_hz={fs_hz:g}; it needs at least 4 (duration {requested_s:g} s)")
@@ -329,7 +312,7 @@ def stepped_sine(
     Excitation with ``params["segments"]``: list of ``(f_hz, start, stop)`` sample indices of
     each dwell (``stop`` exclusive) and ``inst_freq_hz`` the step frequency at every sample.
     """
-    fs_hz = _positive("fs_hz", fs_hz)
+    fs_hz = validate.sample_rate(fs_hz)
     freqs = np.atleast_1d(np.asarray(freqs_hz, dtype=float))
     if freqs.ndim != 1 or freqs.size == 0:
         raise DataError(f"freqs_hz must be a non-empty 1-D array, got shape {freqs.shape}")
@@ -338,10 +321,10 @@ def stepped_sine(
         raise DataError(
             f"freqs_hz must lie in (0, fs_hz/2 = {fs_hz / 2:g}) Hz; {int(bad.sum())} do not, first {freqs[bad][0]!r}"
         )
-    amplitude_v = _positive("amplitude_v", amplitude_v)
-    settle_s = _positive("settle_s", settle_s, allow_zero=True)
-    dwell_s = _positive("dwell_s", dwell_s)
-    fade_s = _positive("fade_s", fade_s, allow_zero=True)
+    amplitude_v = validate.positive("amplitude_v", amplitude_v)
+    settle_s = validate.positive("settle_s", settle_s, allow_zero=True)
+    dwell_s = validate.positive("dwell_s", dwell_s)
+    fade_s = validate.positive("fade_s", fade_s, allow_zero=True)
     n_fade = int(round(fade_s * fs_hz))
     n_settle = int(round(settle_s * fs_hz))
     pieces: list[np.ndarray] = []
@@ -410,11 +393,11 @@ def _multisine(
     n_periods: int,
     phases_of: Any,
 ) -> Excitation:
-    fs_hz = _positive("fs_hz", fs_hz)
+    fs_hz = validate.sample_rate(fs_hz)
     lo, hi = _band("f_lo_hz", f_lo_hz, "f_hi_hz", f_hi_hz, fs_hz)
-    period_samples = _count("period_samples", period_samples, lo=4)
-    rms = _positive("amplitude_v_rms", amplitude_v_rms)
-    n_periods = _count("n_periods", n_periods)
+    period_samples = validate.integer("period_samples", period_samples, lo=4)
+    rms = validate.positive("amplitude_v_rms", amplitude_v_rms)
+    n_periods = validate.integer("n_periods", n_periods, lo=1)
     lines = _multisine_lines(lo, hi, fs_hz, period_samples)
     n_lines = lines.size
     phases = np.asarray(phases_of(n_lines), dtype=float)
@@ -531,10 +514,10 @@ def band_limited_random(
     """
     if not isinstance(rng, np.random.Generator):
         raise DataError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    fs_hz = _positive("fs_hz", fs_hz)
+    fs_hz = validate.sample_rate(fs_hz)
     lo, hi = _band("f_lo_hz", f_lo_hz, "f_hi_hz", f_hi_hz, fs_hz)
-    duration_s = _positive("duration_s", duration_s)
-    rms_v = _positive("rms_v", rms_v)
+    duration_s = validate.positive("duration_s", duration_s)
+    rms_v = validate.positive("rms_v", rms_v)
     n = int(round(duration_s * fs_hz))
     if n < 16:
         raise DataError(f"duration_s={duration_s!r} gives {n} samples at fs_hz={fs_hz:g}; need at least 16")

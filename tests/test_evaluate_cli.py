@@ -77,6 +77,17 @@ def test_evaluate_writes_eval_and_json(designed, tmp_path, capsys):
     assert set(m) == {"passive", "feedforward", "model_based", "proposed"}
     assert m["proposed"]["reduction_resonance_db"] > m["feedforward"]["reduction_resonance_db"]
     assert rf.has_group(run, "eval/model_error_0.2_no_noise/proposed")
+    # the stored evaluation reads back as the record the JSON came from
+    from acc_bench.store.evaluation import read_evaluation
+
+    ev = read_evaluation(run, "eval/model_error_0.2_no_noise")
+    assert ev.names == ("passive", "feedforward", "model_based", "proposed")
+    assert ev.model_error == 0.2 and not ev.noise and ev.backend == "sim"
+    assert ev.resonance_hz == obj["resonance_hz"]
+    for c in ev.configurations:
+        want = m[c.name]
+        assert c.metrics.reduction_resonance_db == pytest.approx(want["reduction_resonance_db"], rel=0, abs=0)
+        assert c.T.shape == c.freq_hz.shape == c.T_predicted.shape
     # a second run without --force is refused and changes nothing
     before = run.read_bytes()
     assert "exists; use --force" in _err(capsys, ["evaluate", run, "--model-error", "0.2", "--no-noise"],

@@ -1,4 +1,4 @@
-"""The paper-figures run (acc_bench.figures), fast variant: files, figure anatomy, the table.
+"""The paper-figures run (acc-bench paper-figures, acc_bench.stages.paper_figures), fast variant: files, figure anatomy, the table.
 
 One fast run (seed 1) writes every figure and the table into a temporary folder; a second
 computation with seed 2 checks that the table comes from the run: the values that depend on the
@@ -15,7 +15,9 @@ import re
 import numpy as np
 import pytest
 
-from acc_bench import figures as F
+from acc_bench.cli import main
+from acc_bench.errors import ExitStatus
+from acc_bench.stages import paper_figures as F
 
 pytestmark = pytest.mark.slow
 
@@ -150,7 +152,6 @@ def test_robustness_record_shapes(run):
         assert np.all(np.isfinite(arr))  # every loop of the +-30 % grid stays stable
 
 
-def test_main_rejects_a_negative_seed(capsys):
-    with pytest.raises(SystemExit):
-        F.main(["--out", "unused", "--seed", "-1", "--fast"])
+def test_command_rejects_a_negative_seed(capsys):
+    assert main(["paper-figures", "--out", "unused", "--seed", "-1", "--fast"]) == ExitStatus.USAGE
     assert "--seed" in capsys.readouterr().err

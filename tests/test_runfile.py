@@ -113,3 +113,92 @@ def test_truncated(tmp_path, paper_protocol):
     with pytest.raises(RunFileError) as err:
         rf.check_file(cut)
     assert "\n" not in str(err.value)
+
+
+# ----------------------------------------------------------------------------- typed records: read(write(x)) == x
+def test_acq_record_round_trip(tmp_path, paper_protocol):
+    from acc_bench.daq.base import Recording
+    from acc_bench.store import acq
+
+    path = _new(tmp_path, paper_protocol)
+    n = 64
+    rng = np.random.default_rng(0)
+    rec = Recording(fs_hz=1000.0, channels={"base_acc": rng.standard_normal(n), "payload_acc": rng.standard_normal(n)},
+                    drive={"shaker": np.sin(np.arange(n)), "coil": np.zeros(n)},
+                    units={"base_acc": "m/s^2", "payload_acc": "m/s^2", "shaker": "V", "coil": "V"}, status="complete",
+                    events=[{"sample": 3, "kind": "info", "detail": "x"}],
+                    overload={"base_acc": np.zeros(n, bool), "payload_acc": np.arange(n) == 5}, start_index=7,
+                    n_samples=n, meta={"latency_samples": 2})
+    with rf.transaction(path) as f:
+        group = acq.write_acq(f, "primary", rec, attrs={"excitation": '{"kind": "log_sweep"}'})
+    back = acq.read_latest(path, "primary")
+    assert back.group == group == "acq/001_primary" and back.fs_hz == 1000.0 and back.status == "complete"
+    for ch in rec.channels:
+        np.testing.assert_array_equal(back.channels[ch], rec.channels[ch])
+        np.testing.assert_array_equal(back.overload[ch], rec.overload[ch])
+    np.testing.assert_array_equal(back.drive["shaker"], rec.drive["shaker"])
+    assert back.events == rec.events and back.excitation() == {"kind": "log_sweep"}
+    assert rf.read_record(path, group)[2]["payload_acc"] == "m/s^2"
+
+
+def test_frf_fit_and_noise_records_round_trip(tmp_path, paper_protocol):
+    from acc_bench import fit as fit_mod
+    from acc_bench.frf import FRF
+    from acc_bench.noise import characterise_noise
+    from acc_bench.plant import paper_plant
+    from acc_bench.store import fit as store_fit
+    from acc_bench.store import frf as store_frf
+    from acc_bench.store import noise as store_noise
+
+    path = _new(tmp_path, paper_protocol)
+    p = paper_plant()
+    f = np.linspace(10, 100, 181)
+    H = p.G_aa(f)
+    sigma = 0.02 * np.abs(H) + 0.005
+    rng = np.random.default_rng(1)
+    Hn = H + sigma / np.sqrt(2) * (rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size))
+    frf = FRF.from_arrays(f, Hn, sigma, n_avg=8, estimator="periodic", meta={"sigma_dof": 14, "fs_hz": 5000.0})
+    flagged = np.zeros(f.size, bool)
+    flagged[3] = True
+    stored = store_frf.StoredFrf("primary", frf, flagged, "acq/001_primary", n_clipped_samples=2)
+    fit = fit_mod.fit_primary(frf, m_kg=p.m_kg, flagged=flagged)
+    stats = characterise_noise(rng.standard_normal(4096) * 0.07 - 0.005, 5000.0)
+    with rf.transaction(path) as h5:
+        store_frf.write_frf(h5, stored, replace=False)
+        store_fit.write_fit(h5, "plant", fit, replace=False, source="frf/primary")
+        store_noise.write_noise(h5, "payload_acc", stats, replace=False, source="acq/003_noise")
+    back = store_frf.read_frf(path, "primary")
+    for name in ("freq_hz", "H", "sigma", "coherence", "rel_error", "excited"):
+        np.testing.assert_array_equal(getattr(back.frf, name), getattr(frf, name))
+    assert back.frf.meta == frf.meta and back.frf.n_avg == 8 and back.sigma_dof == 14.0
+    np.testing.assert_array_equal(back.flagged, flagged)
+    assert back.info() == stored.info() == {"acq": "acq/001_primary", "estimator": "periodic",
+                                            "n_clipped_samples": 2, "n_flagged_lines": 1}
+    fb = store_fit.read_fit(path)
+    for name in ("values", "stderr", "covariance", "ci95", "correlation"):
+        np.testing.assert_array_equal(getattr(fb, name), getattr(fit, name))
+    assert (fb.names, fb.units, fb.excluded, fb.chi2_red, fb.dof) == (fit.names, fit.units, fit.excluded,
+                                                                     fit.chi2_red, fit.dof)
+    assert fb.plant(ku_n_per_v=4.5) == fit.plant(ku_n_per_v=4.5)
+    nb = store_noise.read_noise(path)
+    assert (nb.mean, nb.variance, nb.R) == (stats.mean, stats.variance, stats.R)
+    np.testing.assert_array_equal(nb.psd, stats.psd)
+    assert nb.stats["noise_var"]["value"] == stats.variance and nb.source == "acq/003_noise"
+
+
+def test_design_record_round_trip(tmp_path, paper_protocol):
+    from acc_bench.plant import paper_plant
+    from acc_bench.store import design as store_design
+    from acc_bench.synthesis import design_from_plant
+
+    path = _new(tmp_path, paper_protocol)
+    d = design_from_plant(paper_plant(), fs_hz=2000.0, R=0.0057, q=5e-5)
+    with rf.transaction(path) as f:
+        store_design.write_design(f, d, source="test", summary={"k1": d.lqr.k1}, replace=False)
+    back = store_design.read_design(path)
+    assert back.fs_hz == 2000.0 and back.lqr.k1 == d.lqr.k1 and back.lqr.k2 == d.lqr.k2
+    np.testing.assert_array_equal(back.kalman.K_filter, d.kalman.K_filter)
+    np.testing.assert_array_equal(back.kalman.Q, d.kalman.Q)
+    with pytest.raises(RunFileError, match="exists; use --force"):
+        with rf.transaction(path) as f:
+            store_design.write_design(f, d, source="test", summary={}, replace=False)
