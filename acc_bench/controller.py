@@ -31,7 +31,15 @@ from typing import Any, Literal
 import numpy as np
 
 from .errors import DataError, DesignError
-from .loop import LoopOptions, Mode, ObserverKind, algebraic_loop_matrix, controller_ss, controller_structure, gain_constants
+from .loop import (
+    LoopOptions,
+    Mode,
+    ObserverKind,
+    algebraic_loop_matrix,
+    controller_ss,
+    controller_structure,
+    gain_constants,
+)
 from .synthesis import Design
 
 KalmanForm = Literal["steady_state", "time_varying"]

@@ -53,10 +53,19 @@ from .observers import (
     observability_rank,
     observer_model,
 )
-from .stability import MARGINAL_TOL, Margins, StabilityReport, check_stability, default_grid, loop_margins, stability_analysis
+from .stability import (
+    MARGINAL_TOL,
+    Margins,
+    StabilityReport,
+    check_stability,
+    default_grid,
+    loop_margins,
+    stability_analysis,
+)
 
 __all__ = [
-    "DEFAULT_ALPHA_RAD_PER_S", "DEFAULT_N", "DEFAULT_Q_L", "DEFAULT_R_L", "DEFAULT_KALMAN_P0", "DEFAULT_LUENBERGER_SPEED", "DEFAULT_LUENBERGER_ZETA", "DEFAULT_TD_H0_SAMPLES", "DEFAULT_TD_R",
+    "DEFAULT_ALPHA_RAD_PER_S", "DEFAULT_N", "DEFAULT_Q_L", "DEFAULT_R_L", "DEFAULT_KALMAN_P0",
+    "DEFAULT_LUENBERGER_SPEED", "DEFAULT_LUENBERGER_ZETA", "DEFAULT_TD_H0_SAMPLES", "DEFAULT_TD_R",
     "DESIGN_SCHEMA_VERSION", "MARGINAL_TOL", "READABLE_SCHEMA_VERSIONS",
     "Design", "DesignResponse", "FFMethod", "Feedforward", "GainForm", "KalmanDesign", "LQRDesign", "LuenbergerDesign",
     "Margins", "ObserverInput", "StabilityReport", "TDMetrics", "TrackingDifferentiator",

@@ -64,7 +64,16 @@ from ..loop import (
 )
 from ..plant import Plant
 from ._checks import positive, sample_rate
-from .feedforward import DEFAULT_ALPHA_RAD_PER_S, DEFAULT_N, DEFAULT_TD_R, FFMethod, Feedforward, TrackingDifferentiator, feedforward_design, tracking_differentiator
+from .feedforward import (
+    DEFAULT_ALPHA_RAD_PER_S,
+    DEFAULT_N,
+    DEFAULT_TD_R,
+    FFMethod,
+    Feedforward,
+    TrackingDifferentiator,
+    feedforward_design,
+    tracking_differentiator,
+)
 from .lqr import DEFAULT_Q_L, DEFAULT_R_L, GainForm, LQRDesign, lqr_design
 from .observers import (
     DEFAULT_KALMAN_P0,
@@ -390,7 +399,8 @@ def design_response(design: Design, *, freq_hz: np.ndarray | None = None, plant:
     out = {}
     for obs in ("kalman", "luenberger"):
         options = LoopOptions(observer=obs)  # type: ignore[arg-type]
-        out[f"fb_{obs}"] = controller_response(design, f, dataclasses.replace(options, mode="feedback", td_enabled=False))[:, 1]
+        feedback = dataclasses.replace(options, mode="feedback", td_enabled=False)
+        out[f"fb_{obs}"] = controller_response(design, f, feedback)[:, 1]
         out[f"loop_{obs}"] = design_loop_gain(design, f, options, plant=plant)
         out[f"margins_{obs}"] = loop_margins(design_loop_gain(design, dense, options, plant=plant), dense)
     return DesignResponse(
