@@ -16,7 +16,6 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Sequence
 
-import numpy as np
 
 from .constants import PAPER_CLAIMS
 
@@ -239,7 +238,7 @@ def write_evaluation_report(path: Path, p: Protocol, evaluation: Evaluation, che
     ds = design_summary(design)
     bode = write_bode(design, outdir)
     drows = [["LQR gains k1, k2", f"{ds['k1']:.5g} V/m, {ds['k2']:.5g} V/(m/s)", "Q_l = diag" + str(tuple(ds["lqr"]["Q_l"])) + f", R_l = {ds['lqr']['R_l']:g}"],
-             ["Kalman gain (current estimate)", ", ".join(f"{v:.4e}" for v in ds["kalman"]["K_filter"]), f"Q = {np.diag(design.kalman.Q)[0]:.3g} I, R = {ds['kalman']['R']:.4g}"],
+             ["Kalman gain (current estimate)", ", ".join(f"{v:.4e}" for v in ds["kalman"]["K_filter"]), f"Q = {design.kalman.q:.3g} I, R = {ds['kalman']['R']:.4g}"],
              ["Luenberger gain", ", ".join(f"{v:.4e}" for v in ds["luenberger"]["K_filter"]), f"poles {ds['luenberger']['speed_factor']:g}x the LQR loop's speed, zeta {ds['luenberger']['zeta']:g}"],
              ["feedforward", f"alpha = {ds['feedforward']['alpha_rad_s']:.4g} rad/s, n = {ds['feedforward']['n']}", f"{ds['feedforward']['method']} discretisation"],
              ["tracking differentiator", f"r = {ds['td']['r']:.3g}, h0 = {ds['td']['h0_s']:.3g} s", "linear regime for bench signals"]]

@@ -366,13 +366,13 @@ def _band_meandb(case: studies.UncertaintyCase, name: str, band: tuple[float, fl
 def noise_driven_rms(config: SimConfig, controller: Any) -> float:
     """RMS true payload acceleration driven by the two sensors' white noise alone, m/s^2.
 
-    From the linear closed loop (:func:`acc_bench.closedloop.closed_loop_ss`, inputs
+    From the linear closed loop (:func:`acc_bench.closedloop.bench_loop_ss`, inputs
     ``[v_shaker, n_base, n_payload]``): with ``W = diag(0, var_b, var_p)``,
     ``P = A P A^T + B W B^T`` and ``rms^2 = c P c^T + d W d^T`` for the payload-true row.
     """
     if controller is None:
         return 0.0
-    A, B, C, D = cl.closed_loop_ss(config, controller)
+    A, B, C, D = cl.bench_loop_ss(config, controller)
     W = np.diag([0.0, config.sensors["base_acc"].noise_var, config.sensors["payload_acc"].noise_var])
     # P = A P A^T + B W B^T
     P = scipy.linalg.solve_discrete_lyapunov(A, B @ W @ B.T)
@@ -499,8 +499,7 @@ def kalman_figure(config: SimConfig, design: Design, design_filtering: Design, *
         Cd = dsg.observer_model()[2]
         return float((Cd @ dsg.kalman.P_prior @ Cd.T)[0, 0] / dsg.kalman.R[0, 0])
 
-    return KalmanFigure(tuple(traces), float(np.mean(np.diag(design.kalman.Q))),
-                        float(np.mean(np.diag(design_filtering.kalman.Q))), float(design.kalman.R[0, 0]),
+    return KalmanFigure(tuple(traces), design.kalman.q, design_filtering.kalman.q, float(design.kalman.R[0, 0]),
                         cpc(design), cpc(design_filtering))
 
 
@@ -581,7 +580,7 @@ def analytic_checks(config: SimConfig, design: Design, *, design_options: dict) 
     """
     fres = np.array([config.truth.fn_hz])
     fhf = np.geomspace(65.0, 100.0, 200)
-    full = design_from_plant(design.plant, fs_hz=design.fs_hz, R=design.R, q=float(np.mean(np.diag(design.kalman.Q))),
+    full = design_from_plant(design.plant, fs_hz=design.fs_hz, R=design.R, q=design.kalman.q,
                              **dict(design_options, observer_input="full"))
     ff_td = metrics.configurations(design, kinds=("feedforward",), u_max_v=U_MAX_V)[0].controller
     ff_no = metrics.configurations(design, kinds=("feedforward",), u_max_v=U_MAX_V, td_enabled=False)[0].controller

@@ -55,7 +55,7 @@ def _designs(base, path: Path, p: Protocol, opts: EvalOptions):
                         "run `acc-bench synthesize --force` for this sample rate")
     if opts.model_error == 0 and not opts.q_values:
         return (base,)
-    qs = opts.q_values or (float(np.mean(np.diag(base.kalman.Q))),)
+    qs = opts.q_values or (base.kalman.q,)
     kw = design_kwargs(p.design)
     kw.pop("q", None)
     return studies.study_designs(base.plant, R=base.R, fs_hz=base.fs_hz, q_values=qs, model_error=opts.model_error,

@@ -157,7 +157,7 @@ FIGURE_NAMES = ("fig03_feedforward_uncertainty", "fig04_estimation_errors", "fig
 
 def build_figures(r: PaperResults) -> dict[str, Any]:
     """name -> matplotlib Figure for every figure of the run (nothing saved)."""
-    from .plots import paper as pp
+    from ..plots import paper as pp
 
     figs = (pp.plot_feedforward_uncertainty(r.fig3), pp.plot_estimation_errors(r.fig4),
             pp.plot_composite_control(r.fig6), pp.plot_identification(r.fig8), pp.plot_noise_record(r.fig9),
