@@ -16,7 +16,6 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Sequence
 
-
 from .constants import PAPER_CLAIMS
 
 if TYPE_CHECKING:  # pragma: no cover

@@ -70,3 +70,22 @@ def test_non_physical_plant_file(capsys, tmp_path):
     code, _, err = run_cli(capsys, "synthesize", bad, "--no-figures")
     assert code == ExitStatus.BAD_INPUT, err
     assert "k_n_per_m" in err and err.strip().count("\n") == 0
+
+
+def test_plant_file_sets_rate_and_kalman_q(capsys, tmp_path):
+    # the plant file's kalman_q (5e-5, the paper's experiment) and fs_hz are the design's; --set wins
+    code, out, err = run_cli(capsys, "synthesize", PLANT_FILE, "--json", "--no-figures")
+    assert code == 0, err
+    s = json.loads(out)
+    assert s["fs_hz"] == 5000.0
+    assert s["kalman"]["Q"] == [[5e-5, 0.0], [0.0, 5e-5]]
+    code, out, err = run_cli(capsys, "synthesize", PLANT_FILE, "--json", "--no-figures", "--set", "design.kalman_q=1e-3",
+                             "--set", "bench.fs_hz=2000.0")
+    assert code == 0, err
+    s = json.loads(out)
+    assert s["kalman"]["Q"] == [[1e-3, 0.0], [0.0, 1e-3]] and s["fs_hz"] == 2000.0
+    # without a rate in the file or on the command line: one line naming what to give
+    no_rate = tmp_path / "plant.toml"
+    no_rate.write_text(PLANT_FILE.read_text().replace("fs_hz = 5000.0", ""))
+    code, _, err = run_cli(capsys, "synthesize", no_rate, "--no-figures")
+    assert code == ExitStatus.BAD_INPUT and "no fs_hz" in err and err.strip().count("\n") == 0
