@@ -13,9 +13,8 @@ from typing import Annotated, Optional
 
 import typer
 
+from .constants import PAPER_PROTOCOL_FILE
 from .errors import ExitStatus
-
-DEFAULT_PROTOCOL = Path(__file__).resolve().parent.parent / "protocols" / "paper_bench.toml"
 
 
 def paper_figures(
@@ -23,7 +22,7 @@ def paper_figures(
     fast: Annotated[bool, typer.Option("--fast", help="Shorter sweeps and fewer robustness points (same outputs).")] = False,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Root seed of every random draw.")] = 1,
     protocol: Annotated[Path, typer.Option("--protocol", exists=True, dir_okay=False,
-                                           help="Protocol for \\[design] and \\[identify].")] = DEFAULT_PROTOCOL,
+                                           help="Protocol for \\[design] and \\[identify].")] = PAPER_PROTOCOL_FILE,
 ) -> None:
     """The paper's figures and the reproduction table, from the simulated bench."""
     from .stages import paper_figures as pf

@@ -21,7 +21,7 @@ import numpy as np
 
 from .. import studies
 from .. import protocol as protocol_mod
-from ..constants import paper
+from ..constants import PAPER_PROTOCOL_FILE, paper
 from ..paper.studies import (ACC_ERRORS, FAST, FILTERING_Q, FULL, HIGHER_MODE_HZ, HIGHER_MODE_MASS_RATIO,
                              HIGHER_MODE_ZETA, IDENT_WIDE_AMPLITUDE_V, IDENT_WIDE_STOP_HZ, U_MAX_V, IdentificationFigure,
                              NoiseFigure, PaperResults, Settings, _sweep, analytic_checks, experiment_figure,
@@ -35,9 +35,6 @@ from ..store import frf as store_frf
 from ..synthesis import design_from_plant
 from . import identify
 from .synthesize import design_kwargs
-
-DEFAULT_PROTOCOL = Path(__file__).resolve().parents[2] / "protocols" / "paper_bench.toml"
-
 
 def _pinned_overrides(seed: int) -> list[str]:
     """Protocol overrides fixing the paper's truth, rate, delay and noise (whatever the file says)."""
@@ -59,7 +56,7 @@ def _mode_overrides() -> list[str]:
             f"sim.higher_mode.mass_ratio={HIGHER_MODE_MASS_RATIO!r}"]
 
 
-def compute(settings: Settings = FULL, *, seed: int = 1, protocol_path: Path | str = DEFAULT_PROTOCOL,
+def compute(settings: Settings = FULL, *, seed: int = 1, protocol_path: Path | str = PAPER_PROTOCOL_FILE,
             progress: Callable[[str], None] | None = None) -> PaperResults:
     """Run every study of the paper's figures and the robustness figure.
 
@@ -204,7 +201,7 @@ class RunOutput:
     elapsed_s: float
 
 
-def run(out: Path | str, *, fast: bool = False, seed: int = 1, protocol_path: Path | str = DEFAULT_PROTOCOL,
+def run(out: Path | str, *, fast: bool = False, seed: int = 1, protocol_path: Path | str = PAPER_PROTOCOL_FILE,
         progress: Callable[[str], None] | None = None) -> RunOutput:
     """Compute everything, then write the figures and the table into ``out``."""
     t0 = time.perf_counter()
