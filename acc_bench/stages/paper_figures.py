@@ -36,6 +36,7 @@ from ..synthesis import design_from_plant
 from . import identify
 from .synthesize import design_kwargs
 
+
 def _pinned_overrides(seed: int) -> list[str]:
     """Protocol overrides fixing the paper's truth, rate, delay and noise (whatever the file says)."""
     t = paper_plant()
