@@ -210,7 +210,8 @@ def run(out: Path | str, *, fast: bool = False, seed: int = 1, protocol_path: Pa
     rows = reproduction_rows(res)
     out = Path(out)
     paths = write_figures(build_figures(res), out)
-    elapsed = time.perf_counter() - t0
-    paths += write_table(rows, res, out, elapsed_s=elapsed)
-    return RunOutput(res, rows, tuple(paths), elapsed)
+    # the run time goes to the terminal only: a timing line in the tracked reproduction.md would
+    # dirty the tree on every run (issue 14, bug 5)
+    paths += write_table(rows, res, out)
+    return RunOutput(res, rows, tuple(paths), time.perf_counter() - t0)
 
