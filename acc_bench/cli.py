@@ -17,11 +17,12 @@ import typer
 
 from . import cli_stages, cli_tools
 from .cli_options import JsonOpt, ProtocolArg, RunArg, SetOpt, emit
-from .errors import AbortedError, AccBenchError, ExitStatus
+from .errors import EXIT_STATUS_TABLE, AbortedError, AccBenchError, ExitStatus
 
 app = typer.Typer(
     name="acc-bench",
     help="System identification and experiment workbench for active vibration isolation.",
+    epilog="Exit status: " + "; ".join(f"{int(code)} {what}" for code, what in EXIT_STATUS_TABLE) + ".",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -69,37 +70,76 @@ def inspect(run: RunArg, as_json: JsonOpt = False) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the CLI; returns the exit status (errors as one line on stderr)."""
+    """Run the CLI; returns the exit status (the table of :data:`~acc_bench.errors.EXIT_STATUS_TABLE`).
+
+    Every failure is one line on stderr: ``acc-bench: error: ...`` for bad input (usage errors
+    and bad argument values included, exit 3), ``acc-bench: aborted by Ctrl-C|SIGTERM: ...`` for
+    a signal (130, 143).  SIGINT and SIGTERM raise a ``KeyboardInterrupt`` from here on
+    (:mod:`acc_bench.interrupt`), so a stage's run-file transaction rolls back.
+    """
+    from . import interrupt
+
+    interrupt.reset()
+    previous = interrupt.install()
+    try:
+        return _run(argv)
+    finally:
+        interrupt.restore(previous)
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _signalled(detail: str) -> int:
+    """One line for the signal that ended the command, and its exit status."""
+    from . import interrupt
+
+    signum = interrupt.last() or 2
+    tail = f": {_one_line(detail)}" if detail and detail != interrupt.describe(signum) else ""
+    typer.echo(f"acc-bench: aborted by {interrupt.describe(signum)}{tail}", err=True)
+    return interrupt.exit_status(signum)
+
+
+def _run(argv: list[str] | None) -> int:
     from typer.exceptions import TyperException
 
+    from . import interrupt
+
     try:
-        app(args=argv, standalone_mode=False, prog_name="acc-bench")
+        try:
+            code = app(args=argv, standalone_mode=False, prog_name="acc-bench")
+        except typer.Abort:  # click's form of a KeyboardInterrupt it caught
+            code = int(ExitStatus.ABORTED) if interrupt.last() is None else interrupt.exit_status(interrupt.last())
+        if isinstance(code, int) and code and interrupt.last() is not None and code == int(ExitStatus.ABORTED):
+            return _signalled("")  # typer turns a KeyboardInterrupt into Exit(130): say who sent it
+        return int(code) if isinstance(code, int) else 0
+    except KeyboardInterrupt as exc:  # outside the app (an import) or re-raised by a handler
+        if interrupt.last() is None:
+            interrupt.note(2)
+        return _signalled(str(exc))
     except AbortedError as exc:
-        typer.echo(f"acc-bench: aborted: {exc}", err=True)
-        return int(ExitStatus.ABORTED)
-    except AccBenchError as exc:
-        msg = " ".join(str(exc).split("\n"))
-        typer.echo(f"acc-bench: error: {msg}", err=True)
+        if interrupt.last() is not None:
+            return _signalled(str(exc))
+        typer.echo(f"acc-bench: aborted: {_one_line(str(exc))}", err=True)
         return int(exc.exit_status)
-    except typer.Abort:
-        typer.echo("acc-bench: aborted", err=True)
-        return int(ExitStatus.ABORTED)
-    except typer.Exit as exc:
-        return int(exc.exit_code)
-    except TyperException as exc:  # usage errors: typer's own message and code
-        show = getattr(exc, "show", None)
-        if show is not None:
-            show()
-        else:
-            typer.echo(f"acc-bench: error: {exc}", err=True)
-        return int(getattr(exc, "exit_code", ExitStatus.USAGE))
-    except KeyboardInterrupt:
-        typer.echo("acc-bench: aborted by Ctrl-C", err=True)
-        return int(ExitStatus.ABORTED)
-    except OSError as exc:  # a file or device the command cannot use (AccBenchError's are above)
-        typer.echo(f"acc-bench: error: {exc}", err=True)
+    except AccBenchError as exc:
+        typer.echo(f"acc-bench: error: {_one_line(str(exc))}", err=True)
+        return int(exc.exit_status)
+    except TyperException as exc:  # usage errors and bad argument values (click's exceptions)
+        ctx = getattr(exc, "ctx", None)
+        if type(exc).__name__ == "NoArgsIsHelpError" and ctx is not None:  # bare `acc-bench`: the help
+            typer.echo(ctx.get_help(), err=True)
+            return int(ExitStatus.USAGE)
+        where = ctx.command_path if ctx is not None else "acc-bench"
+        typer.echo(f"acc-bench: error: {where}: {_one_line(exc.format_message())}", err=True)
+        return int(ExitStatus.USAGE)
+    except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError, FileExistsError) as exc:
+        typer.echo(f"acc-bench: error: {_one_line(str(exc))}", err=True)  # a path the user gave
+        return int(ExitStatus.BAD_INPUT)
+    except OSError as exc:  # a device the command cannot use (AccBenchError's are above)
+        typer.echo(f"acc-bench: error: {_one_line(str(exc))}", err=True)
         return int(ExitStatus.HARDWARE)
-    return 0
 
 
 if __name__ == "__main__":  # python -m acc_bench.cli

@@ -12,15 +12,29 @@ import enum
 
 
 class ExitStatus(enum.IntEnum):
-    """Process exit codes of the ``acc-bench`` command."""
+    """Process exit codes of the ``acc-bench`` command (the table of the README and of
+    ``acc-bench --help``)."""
 
     OK = 0
-    ERROR = 1
-    USAGE = 2  # typer/click's own code for bad command-line usage
-    BAD_INPUT = 3  # protocol, run file or data the command cannot use
+    ERROR = 1  # a failed threshold (evaluate's FAIL)
+    BAD_INPUT = 3  # protocol, run file, data or a command-line argument the command cannot use
+    USAGE = 3  # bad command-line usage is bad input: one line and 3, like every other bad value
     UNSTABLE = 4  # a design or closed loop refused as unstable
-    HARDWARE = 5  # a device, backend or optional library is missing or failed
-    ABORTED = 130  # SIGINT (128 + 2), the shell's convention
+    HARDWARE = 5  # a device, backend or optional library is missing or failed (watchdog, link)
+    ABORTED = 130  # SIGINT, Ctrl-C (128 + 2, the shell's convention)
+    TERMINATED = 143  # SIGTERM (128 + 15)
+
+
+#: The exit statuses as the README and ``acc-bench --help`` list them.
+EXIT_STATUS_TABLE = (
+    (ExitStatus.OK, "ok"),
+    (ExitStatus.ERROR, "a threshold failed (evaluate's FAIL)"),
+    (ExitStatus.BAD_INPUT, "bad input: protocol, run file, data or a command-line argument"),
+    (ExitStatus.UNSTABLE, "a design or closed loop refused as unstable"),
+    (ExitStatus.HARDWARE, "a device or optional library is missing or failed (watchdog, link)"),
+    (ExitStatus.ABORTED, "Ctrl-C (SIGINT)"),
+    (ExitStatus.TERMINATED, "SIGTERM"),
+)
 
 
 class AccBenchError(Exception):
@@ -66,6 +80,10 @@ class BackendError(AccBenchError, RuntimeError):
 
 
 class AbortedError(AccBenchError, RuntimeError):
-    """An acquisition was aborted (Ctrl-C, SIGTERM, watchdog, packet loss threshold)."""
+    """An acquisition was aborted (Ctrl-C, SIGTERM, watchdog, packet loss threshold).
 
-    exit_status = ExitStatus.ABORTED
+    The CLI exits with 130 or 143 when a signal ended it (:mod:`acc_bench.interrupt` knows
+    which), else with :attr:`exit_status`: the device or the link stopped the run.
+    """
+
+    exit_status = ExitStatus.HARDWARE

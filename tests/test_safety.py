@@ -232,7 +232,7 @@ def test_first_signal_aborts_cleanly(sig):
     s, fake = safe(FakeBackend(on_block=_signal_at_block(sig, 4)))
     rec = s.playrec({"shaker": np.full(2000, 1.0)})
     assert rec.status == "aborted" and rec.n_samples == 400
-    assert rec.meta["abort_reason"] == signal.Signals(sig).name
+    assert rec.meta["abort_reason"] == {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}[sig]
     assert fake.names() == ["open", "playrec", "playrec", "zero"]
     assert {s: signal.getsignal(s) for s in before} == before  # handlers restored
 
@@ -240,7 +240,7 @@ def test_first_signal_aborts_cleanly(sig):
 def test_second_sigint_zeroes_at_once_and_raises():
     before = signal.getsignal(signal.SIGINT)
     s, fake = safe(FakeBackend(on_block=_signal_at_block(signal.SIGINT, 2, count=2)))
-    with pytest.raises(AbortedError, match="second SIGINT"):
+    with pytest.raises(AbortedError, match="second Ctrl-C"):
         s.playrec({"shaker": np.full(2000, 1.0)})
     # zeroed in the handler (at once), again in finally; no ramp was played
     assert fake.names() == ["open", "playrec", "zero", "zero"]

@@ -332,7 +332,8 @@ class AudioBackend:
             elif run.abort_at is None:
                 how = "the stream was stopped (zero_outputs) or ended early"
             else:
-                how = f"abort requested; the drive was faded out over {run.n_fade} samples"
+                how = (f"the host's abort flag was set (its reason: Ctrl-C, SIGTERM or the caller, in the "
+                       f"safety layer's event); the drive was faded out over {run.n_fade} samples")
             kind = "watchdog" if isinstance(run.error, TimeoutError) else "abort"
             events.append({"sample": start_index + n, "kind": kind,
                            "detail": f"aborted after {n} of {n_total} samples: {how}"})

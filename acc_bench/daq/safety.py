@@ -9,7 +9,8 @@
 * **ramps**: every drive is faded in and out over ``ramp_s`` (``sin^2`` fade, first and last
   sample exactly 0 V), so no drive starts or ends on a step;
 * **abort**: when ``abort_event`` is set or SIGINT/SIGTERM arrives, the backend finishes its
-  current block, the layer ramps the outputs from their last value to zero over
+  current block (the reason recorded is "Ctrl-C", "SIGTERM", the caller's ``abort_event`` or the
+  backend's own: its watchdog, a gap), the layer ramps the outputs from their last value to zero over
   ``abort_ramp_s`` and returns the partial :class:`~acc_bench.daq.base.Recording` marked
   ``"aborted"``.  A second signal zeroes the outputs at once and raises
   :class:`~acc_bench.errors.AbortedError`.  Signal handlers are installed only for the duration
@@ -340,7 +341,7 @@ class SafeBackend:
                 self._abort = None
 
     def _after_abort(self, rec: Recording, flag: _CombinedAbort) -> Recording:
-        reason = self._abort_reason or "abort requested"
+        reason = self._abort_reason or self._backend_reason(rec, flag)
         last = {name: (float(arr[-1]) if len(arr) else 0.0) for name, arr in rec.drive.items()}
         n_ramp = int(round(self.limits.abort_ramp_s * (self._fs_hz or rec.fs_hz)))
         events = list(rec.events)
@@ -365,6 +366,18 @@ class SafeBackend:
         events.append({"sample": rec.start_index + rec.n_samples, "kind": "info", "detail": detail})
         return dataclasses.replace(rec, status="aborted", events=events,
                                    meta={**rec.meta, "abort_reason": reason})
+
+    @staticmethod
+    def _backend_reason(rec: Recording, flag: _CombinedAbort) -> str:
+        """Who stopped a run no signal stopped: the caller's ``abort_event``, else the backend's own
+        account (its watchdog, a gap, the target), never a bare "abort requested"."""
+        if flag.is_set():
+            return "stopped by the caller's abort_event"
+        for kind in ("watchdog", "abort", "gap"):
+            for ev in rec.events:
+                if ev["kind"] == kind:
+                    return f"{kind}: {ev['detail']}" if kind != "abort" else str(ev["detail"])
+        return "the backend ended the run early"
 
     @staticmethod
     def _flag_overload(rec: Recording, caps: Capabilities) -> Recording:
@@ -399,7 +412,10 @@ class SafeBackend:
             signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
 
     def _on_signal(self, signum: int, frame: Any) -> None:
-        name = signal.Signals(signum).name
+        from .. import interrupt
+
+        name = interrupt.describe(signum)  # "Ctrl-C" or "SIGTERM": the reason the user reads
+        interrupt.note(signum)  # the entry point's exit status: 130 or 143
         self._signals_seen += 1
         if self._signals_seen >= 2:
             # second signal: zero at once, do not wait for the block or the ramp
