@@ -16,11 +16,13 @@ This is the only module that imports h5py.  Layout (ARCHITECTURE.md)::
 
 Every dataset carries a ``units`` attribute ("1" for dimensionless).
 
-Crash safety.  HDF5 files are not journalled: a process killed with the file open for writing
-can leave it unreadable.  So the file is never modified in place: each stage's writes go to a
-copy beside it (``<name>.h5.tmp-<pid>``) which replaces the original with an atomic
-``os.replace`` only when the stage's writes are complete.  A crash, SIGKILL or Ctrl-C at any
-moment leaves either the old file or the new one, never a mix; an aborted acquisition is written
+Crash safety and concurrency.  HDF5 files are not journalled, so a stage's writes are one
+in-place transaction (:func:`transaction`): writes over the committed bytes go to an in-memory
+overlay, new data to the file's tail, and the commit applies the overlay under a rollback journal
+(:mod:`.journal`); a crash, SIGKILL or Ctrl-C at any moment leaves either the old file or the new
+one, never a mix, and costs no copy of the file.  One writer at a time holds the lock sidecar
+``RUN.h5.lock`` (:mod:`.lock`); readers wait only for the milliseconds of a commit; a stage that
+read a group another command rewrote since commits nothing.  An aborted acquisition is written
 (marked ``status="aborted"``) by its own transaction before the abort propagates.
 """
 
@@ -31,7 +33,7 @@ import datetime as _dt
 import json
 import os
 import platform
-import shutil
+import signal
 import uuid
 from pathlib import Path
 from typing import Any, Iterator, Mapping
@@ -41,11 +43,16 @@ import numpy as np
 
 from .. import __version__
 from ..errors import RunFileError
+from . import journal as _journal
+from . import lock as _lock
 
 SCHEMA = "acc-bench.run"
 SCHEMA_VERSION = 1
 
 _STR = h5py.string_dtype("utf-8")
+#: Root attribute counting committed transactions, and the group attribute naming the one that
+#: wrote the group (what :func:`transaction` compares to see a group changed under a stage).
+GEN_ATTR = "generation"
 
 
 def _utc_now() -> str:
@@ -90,10 +97,12 @@ def check_file(path: str | Path) -> dict[str, Any]:
     if not is_h5:
         raise RunFileError(f"{path}: not an HDF5 file (not an acc-bench run file)")
     try:
-        with h5py.File(path, "r") as f:
+        with _lock.reading(path), h5py.File(path, "r") as f:
             attrs = {k: _attr(v) for k, v in f.attrs.items()}
             list(f.keys())
-    except OSError as exc:
+    except RunFileError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
         raise RunFileError(f"{path}: HDF5 file is damaged or truncated ({str(exc).splitlines()[0]})") from None
     schema = attrs.get("schema")
     if schema != SCHEMA:
@@ -142,6 +151,20 @@ def create(
     if path.exists() and not force:
         raise RunFileError(f"{path}: run file exists; use --force to replace it or choose another -o")
     path.parent.mkdir(parents=True, exist_ok=True)
+    with _lock.writer(path):
+        if path.exists() and not force:
+            raise RunFileError(f"{path}: run file exists; use --force to replace it or choose another -o")
+        _create_locked(path, protocol_text=protocol_text, protocol_sha256=protocol_sha256, protocol_path=protocol_path,
+                       protocol_resolved_json=protocol_resolved_json, protocol_name=protocol_name, overrides=overrides,
+                       backend=backend, seed=seed, truth=truth, channels=channels)
+    _forget_reads(path)
+    return path
+
+
+def _create_locked(path: Path, *, protocol_text: str, protocol_sha256: str, protocol_path: str,
+                   protocol_resolved_json: str, protocol_name: str, overrides: tuple[str, ...], backend: str,
+                   seed: int | None, truth: Mapping[str, Mapping[str, Any]] | None,
+                   channels: list[dict[str, str]] | None) -> None:
     tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
     try:
         with h5py.File(tmp, "w", track_order=True) as f:
@@ -153,6 +176,7 @@ def create(
                 "acc_bench_version": __version__,
                 "backend": backend,
                 "protocol_name": protocol_name,
+                GEN_ATTR: 1,
             })
             if seed is not None:
                 f.attrs["seed"] = int(seed)
@@ -174,10 +198,10 @@ def create(
             log = f.create_dataset("log", shape=(0,), maxshape=(None,), dtype=_STR, chunks=(64,))
             log.attrs["units"] = "1"
         os.replace(tmp, path)
+        _journal._fsync_dir(path)
     finally:
         if tmp.exists():
             tmp.unlink()
-    return path
 
 
 def _write_attrs(obj: h5py.HLObject, values: Mapping[str, Any]) -> None:
@@ -192,25 +216,143 @@ def _write_attrs(obj: h5py.HLObject, values: Mapping[str, Any]) -> None:
 
 @contextlib.contextmanager
 def transaction(path: str | Path, *, command: str = "") -> Iterator[h5py.File]:
-    """Open a run file for one stage's writes, all or nothing.
+    """Open a run file for one stage's writes, all or nothing, in place.
 
-    The writes go to a copy that atomically replaces the file when the block ends without an
-    exception; on any exception (including KeyboardInterrupt) the copy is removed and the file
-    is exactly as before.  A line is appended to ``/log``.
+    Holds the writer lock for the block (another writer fails naming the holder, or waits with
+    :func:`acc_bench.store.lock.set_wait`); refuses to start when a group this process read from
+    the file was rewritten by another command since (nothing is written; run the command again).
+    The writes are an overlay and a tail (:class:`~acc_bench.store.journal.OverlayFile`) that the
+    commit applies under a rollback journal when the block ends without an exception; on any
+    exception (KeyboardInterrupt, SystemExit included) the file is exactly as before.  A line is
+    appended to ``/log`` and the root ``generation`` counter is incremented.
+
+    Raises
+    ------
+    RunFileError
+        the file is missing or damaged, another writer holds it, or what this process read from
+        it changed under it.
     """
     path = Path(path)
-    check_file(path)
-    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
-    shutil.copyfile(path, tmp)
     try:
-        with h5py.File(tmp, "r+") as f:
-            yield f
-            if command:
-                _append_log(f, command)
-        os.replace(tmp, path)
+        with _lock.writer(path):
+            check_file(path)
+            _check_unchanged(path)
+            info = {"pid": os.getpid(), "command": _lock.command_line(), "since": _utc_now()}
+            fd = os.open(path, os.O_RDWR)
+            overlay = _journal.OverlayFile(path, fd)
+            committed = False
+            try:
+                _journal.write_journal(path, overlay.base_size, info, [])
+                f = _open_overlay(path, overlay)
+                try:
+                    f.attrs[GEN_ATTR] = int(_attr(f.attrs.get(GEN_ATTR, 0)) or 0) + 1
+                    yield f
+                    if command:
+                        _append_log(f, command)
+                finally:
+                    f.close()
+                with _signals_held(), _lock.commit_gate(path, exclusive=True):
+                    overlay.commit(info)
+                committed = True
+            finally:
+                if not committed:
+                    with _signals_held():
+                        overlay.discard()
+                os.close(fd)
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        _forget_reads(path)
+
+
+def _open_overlay(path: Path, overlay: _journal.OverlayFile) -> h5py.File:
+    try:
+        return h5py.File(overlay, "r+")
+    except OSError as exc:
+        raise RunFileError(f"{path}: HDF5 file is damaged ({str(exc).splitlines()[0]})") from None
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM held back for the block (a commit or a roll-back is never cut in two);
+    one that arrived meanwhile is delivered after it."""
+    sigs = {signal.SIGINT, signal.SIGTERM}
+    try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    except (AttributeError, ValueError, OSError):
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+# ----------------------------------------------------------------------------- what a stage read
+_READS: dict[str, dict[str, Any]] = {}
+
+
+def _key(path: str | Path) -> str:
+    return str(Path(path).resolve())
+
+
+def _signature(f: h5py.File, name: str) -> Any:
+    """What identifies the committed state of ``name`` (a group, a dataset or ``list:<group>``)."""
+    listing = name.startswith("list:")
+    target = name[5:] if listing else name
+    obj = f.get(target) if target in ("", "/") or target in f else None
+    if obj is None:
+        return None
+    stamp = _attr(obj.attrs.get(GEN_ATTR, -1)) if isinstance(obj, h5py.Group) else -1
+    if listing:
+        return (stamp, tuple(obj.keys()) if isinstance(obj, h5py.Group) else ())
+    return stamp
+
+
+def _seen(path: str | Path, f: h5py.File, name: str) -> None:
+    """Remember the state of ``name`` (and of the file's run id) as this process first read it."""
+    reads = _READS.setdefault(_key(path), {})
+    if "run_id" not in reads:
+        reads["run_id"] = _attr(f.attrs.get("run_id", ""))
+    if name not in reads:
+        try:
+            reads[name] = _signature(f, name)
+        except (KeyError, OSError, ValueError, TypeError):
+            reads[name] = "unreadable"
+
+
+def _check_unchanged(path: Path) -> None:
+    reads = _READS.get(_key(path))
+    if not reads:
+        return
+    with h5py.File(path, "r") as f:
+        if _attr(f.attrs.get("run_id", "")) != reads.get("run_id"):
+            raise RunFileError(f"{path}: the run file was replaced by another command while this one ran; "
+                               "nothing written, run it again")
+        for name, sig in reads.items():
+            if name == "run_id":
+                continue
+            try:
+                now = _signature(f, name)
+            except (KeyError, OSError, ValueError, TypeError):
+                now = "unreadable"
+            if now != sig:
+                shown = name[5:] if name.startswith("list:") else name
+                raise RunFileError(f"{path}: /{shown.lstrip('/')} was changed by another command while this one "
+                                   "read it; nothing written, run it again")
+
+
+def _forget_reads(path: str | Path) -> None:
+    _READS.pop(_key(path), None)
+
+
+def _stamp(f: h5py.File, g: h5py.Group) -> None:
+    """Mark a group (and its parents) as written by this transaction's generation."""
+    gen = f.file.attrs.get(GEN_ATTR)
+    if gen is None:
+        return
+    obj: Any = g
+    while obj.name not in ("/", None):
+        obj.attrs[GEN_ATTR] = gen
+        obj = obj.parent
 
 
 def _append_log(f: h5py.File, command: str) -> None:
@@ -241,7 +383,10 @@ def write_record(
         if not replace:
             raise RunFileError(f"{f.filename}: group /{group.lstrip('/')} exists; use --force to replace it")
         del f[group]
+    elif f.get(group, getlink=True) is not None:  # a dangling link in a damaged file
+        del f[group]
     g = f.create_group(group, track_order=True)
+    _stamp(f, g)
     for name, value in arrays.items():
         if value is None:
             continue
@@ -265,17 +410,68 @@ def write_record(
     return g
 
 
-def read_record(path: str | Path, group: str) -> tuple[dict[str, Any], dict[str, Any], dict[str, str]]:
-    """Read a group written by :func:`write_record`: (arrays, attrs, units)."""
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+@contextlib.contextmanager
+def _reading(path: str | Path, group: str = "") -> Iterator[h5py.File]:
+    """The run file open for reading (after :func:`check_file`, under the commit gate), every
+    failure of h5py or of the caller's decoding turned into one line naming the file and group."""
     path = Path(path)
     check_file(path)
-    with h5py.File(path, "r") as f:
-        if group not in f:
-            raise RunFileError(f"{path}: has no /{group.lstrip('/')} (run the stage that writes it first)")
-        g = f[group]
+    where = f"{path}: /{group.strip('/')}" if group.strip("/") else f"{path}"
+    try:
+        with _lock.reading(path), h5py.File(path, "r") as f:
+            yield f
+    except RunFileError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError, IndexError, AttributeError) as exc:
+        raise RunFileError(f"{where}: cannot be read, the run file is damaged ({_first_line(exc)})") from None
+
+
+def _get(f: h5py.File, path: str | Path, name: str, *, missing: str | None = None) -> Any:
+    """The object at ``name``, through hard links only (a soft or external link in a run file is
+    damage: acc-bench never writes one); None when absent and ``missing`` is None."""
+    parts = [p for p in name.strip("/").split("/") if p]
+    cur: Any = f
+    for i, part in enumerate(parts):
+        if not isinstance(cur, h5py.Group):
+            raise RunFileError(f"{path}: /{'/'.join(parts[:i])} is a dataset where a group is expected")
+        link = cur.get(part, getlink=True)
+        if link is None:
+            if missing is None:
+                return None
+            raise RunFileError(missing)
+        if isinstance(link, (h5py.SoftLink, h5py.ExternalLink)):
+            kind = "a soft" if isinstance(link, h5py.SoftLink) else "an external"
+            raise RunFileError(f"{path}: /{'/'.join(parts[:i + 1])} is {kind} link, not a stored record "
+                               "(the run file was edited or is damaged)")
+        cur = cur[part]
+    return cur
+
+
+def _strip(attrs: Any) -> dict[str, Any]:
+    return {k: _attr(v) for k, v in attrs.items() if k != GEN_ATTR}
+
+
+def read_record(path: str | Path, group: str) -> tuple[dict[str, Any], dict[str, Any], dict[str, str | None]]:
+    """Read a group written by :func:`write_record`: (arrays, attrs, units).
+
+    A dataset without a ``units`` attribute has units None (the typed readers of
+    :mod:`acc_bench.store` check them).
+    """
+    path = Path(path)
+    with _reading(path, group) as f:
+        g = _get(f, path, group, missing=f"{path}: has no /{group.lstrip('/')} (run the stage that writes it first)")
+        if not isinstance(g, h5py.Group):
+            raise RunFileError(f"{path}: /{group.lstrip('/')} is a dataset where a group is expected")
+        _seen(path, f, group)
         arrays: dict[str, Any] = {}
-        units: dict[str, str] = {}
-        for name, d in g.items():
+        units: dict[str, str | None] = {}
+        for name in g.keys():
+            d = _get(g, path, name)
             if not isinstance(d, h5py.Dataset):
                 continue
             v = d[()]
@@ -284,40 +480,43 @@ def read_record(path: str | Path, group: str) -> tuple[dict[str, Any], dict[str,
             elif isinstance(v, np.ndarray) and v.dtype.kind == "O":
                 v = np.array([x.decode() if isinstance(x, bytes) else x for x in v.tolist()])
             arrays[name] = v
-            units[name] = _attr(d.attrs.get("units", "1"))
-        attrs = {k: _attr(v) for k, v in g.attrs.items()}
-        return arrays, attrs, units
+            u = d.attrs.get("units")
+            units[name] = None if u is None else str(_attr(u))
+        return arrays, _strip(g.attrs), units
 
 
 def has_group(path: str | Path, group: str) -> bool:
-    check_file(path)
-    with h5py.File(path, "r") as f:
-        return group in f
+    with _reading(path, group) as f:
+        _seen(path, f, group)
+        return _get(f, path, group) is not None
 
 
 def list_groups(path: str | Path, parent: str) -> list[str]:
-    check_file(path)
-    with h5py.File(path, "r") as f:
-        if parent not in f:
+    with _reading(path, parent) as f:
+        _seen(path, f, "list:" + parent)
+        g = _get(f, path, parent)
+        if g is None:
             return []
-        return list(f[parent].keys())
+        if not isinstance(g, h5py.Group):
+            raise RunFileError(f"{path}: /{parent.lstrip('/')} is a dataset where a group is expected")
+        return list(g.keys())
 
 
 def read_text(path: str | Path, name: str) -> str:
-    check_file(path)
-    with h5py.File(path, "r") as f:
-        if name not in f:
-            raise RunFileError(f"{path}: has no /{name}")
-        v = f[name][()]
+    with _reading(path, name) as f:
+        d = _get(f, path, name, missing=f"{path}: has no /{name}")
+        _seen(path, f, name)
+        if not isinstance(d, h5py.Dataset) or d.shape != () or d.dtype.kind not in "OS":
+            raise RunFileError(f"{path}: /{name} is not a text dataset")
+        v = d[()]
         return v.decode("utf-8") if isinstance(v, bytes) else str(v)
 
 
 def read_attrs(path: str | Path, group: str = "/") -> dict[str, Any]:
-    check_file(path)
-    with h5py.File(path, "r") as f:
-        if group not in f:
-            raise RunFileError(f"{path}: has no /{group.lstrip('/')}")
-        return {k: _attr(v) for k, v in f[group].attrs.items()}
+    with _reading(path, group) as f:
+        obj = _get(f, path, group, missing=f"{path}: has no /{group.lstrip('/')}")
+        _seen(path, f, group)
+        return _strip(obj.attrs)
 
 
 def next_acq_name(f: h5py.File, label: str) -> str:
@@ -340,7 +539,9 @@ def summary(path: str | Path) -> dict[str, Any]:
     """A structural summary of a run file for ``acc-bench inspect``."""
     attrs = check_file(path)
     out: dict[str, Any] = {"file": str(path), "attrs": attrs, "groups": {}, "log": []}
-    with h5py.File(path, "r") as f:
+    with _reading(path) as f:
+        _no_links(f, path, "")
+
         def visit(name: str, obj: Any) -> None:
             if isinstance(obj, h5py.Dataset):
                 out["groups"][name] = {"shape": list(obj.shape), "dtype": str(obj.dtype),
@@ -348,9 +549,26 @@ def summary(path: str | Path) -> dict[str, Any]:
             elif isinstance(obj, h5py.Group) and "status" in obj.attrs:
                 out["groups"][name] = {"status": _attr(obj.attrs["status"])}
         f.visititems(visit)
-        if "log" in f:
-            out["log"] = [x.decode() if isinstance(x, bytes) else x for x in f["log"][()].tolist()]
+        log = _get(f, path, "log")
+        if log is not None:
+            if not isinstance(log, h5py.Dataset) or log.ndim != 1 or log.dtype.kind not in "OS":
+                raise RunFileError(f"{path}: /log is not a list of text lines")
+            out["log"] = [x.decode() if isinstance(x, bytes) else str(x) for x in log[()].tolist()]
     return out
+
+
+def _no_links(f: h5py.File, path: str | Path, group: str) -> None:
+    """Refuse a soft or external link anywhere under ``group`` (acc-bench writes none)."""
+    base = f[group] if group else f
+
+    def visit(name: str, link: Any) -> None:
+        if isinstance(link, (h5py.SoftLink, h5py.ExternalLink)):
+            kind = "a soft" if isinstance(link, h5py.SoftLink) else "an external"
+            full = "/".join(x for x in (group.strip("/"), name) if x)
+            raise RunFileError(f"{path}: /{full} is {kind} link, not a stored record "
+                               "(the run file was edited or is damaged)")
+
+    base.visititems_links(visit)
 
 
 def write_drive_file(path: str | Path, excitation: Any, *, protocol_text: str, protocol_sha256: str) -> Path:
@@ -402,6 +620,7 @@ def write_tree(f: h5py.File, group: str, arrays: Mapping[str, Any], *, replace: 
             raise RunFileError(f"{f.filename}: group /{group} exists; use --force to replace it")
         del f[group]
     g = f.create_group(group)
+    _stamp(f, g)
     for key, value in arrays.items():
         if isinstance(value, str):
             d = g.create_dataset(key, data=value, dtype=_STR)
@@ -414,11 +633,13 @@ def write_tree(f: h5py.File, group: str, arrays: Mapping[str, Any], *, replace: 
 
 def read_tree(path: str | Path, group: str) -> dict[str, Any]:
     """Read a group written by :func:`write_tree` back to a flat ``{"sub/name": value}``."""
-    check_file(path)
     out: dict[str, Any] = {}
-    with h5py.File(path, "r") as f:
-        if group not in f:
-            raise RunFileError(f"{path}: has no /{group}")
+    with _reading(path, group) as f:
+        g = _get(f, path, group, missing=f"{path}: has no /{group}")
+        if not isinstance(g, h5py.Group):
+            raise RunFileError(f"{path}: /{group} is a dataset where a group is expected")
+        _seen(path, f, group)
+        _no_links(f, path, group)
 
         def visit(name: str, obj: Any) -> None:
             if isinstance(obj, h5py.Dataset):
@@ -429,5 +650,5 @@ def read_tree(path: str | Path, group: str) -> dict[str, Any]:
                     v = v.item()
                 out[name] = v
 
-        f[group].visititems(visit)
+        g.visititems(visit)
     return out
