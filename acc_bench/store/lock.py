@@ -75,6 +75,8 @@ def _pid_alive(pid: int) -> bool:
 
 
 def _describe(path: Path, holder: dict[str, Any]) -> str:
+    if not holder.get("pid"):
+        return f"{path.name} is being written by another process"
     since = str(holder.get("since", "?"))
     since = since[11:19] if len(since) >= 19 else since
     return f"{path.name} is being written by pid {holder.get('pid', '?')} ({holder.get('command', '?')}) since {since}"
@@ -117,8 +119,6 @@ def writer(path: Path, *, command: str | None = None) -> Iterator[None]:
         yield
     finally:
         _HELD.discard(key)
-        with contextlib.suppress(OSError):
-            os.ftruncate(fd, 0)
         os.close(fd)  # drops the flock (and this process's record locks on the sidecar)
 
 

@@ -301,7 +301,10 @@ def _signature(f: h5py.File, name: str) -> Any:
     obj = f.get(target) if target in ("", "/") or target in f else None
     if obj is None:
         return None
-    stamp = _attr(obj.attrs.get(GEN_ATTR, -1)) if isinstance(obj, h5py.Group) else -1
+    if target in ("", "/"):
+        stamp: Any = "root"  # the root's own generation changes with every commit; run_id is checked apart
+    else:
+        stamp = _attr(obj.attrs.get(GEN_ATTR, -1)) if isinstance(obj, h5py.Group) else -1
     if listing:
         return (stamp, tuple(obj.keys()) if isinstance(obj, h5py.Group) else ())
     return stamp
