@@ -46,6 +46,10 @@ def _identify_table(s: dict[str, Any]) -> str:
         t = truth.get(key)
         tt = f"{t:.6g}" if isinstance(t, (int, float)) else ""
         out.append(f"  {label + (' [' + unit + ']' if unit else ''):<38}{_fmt_q(s.get(key)):<60}{tt:>12}")
+    for label, key in (("higher mode f_h [Hz]", "mode_hz"), ("higher mode zeta", "mode_zeta"),
+                       ("higher mode mass fraction", "mode_mass_ratio")):
+        if key in s:
+            out.append(f"  {label:<38}{_fmt_q(s.get(key)):<60}")
     fit = s.get("fit", {})
     if fit:
         out.append("")
@@ -53,6 +57,13 @@ def _identify_table(s: dict[str, Any]) -> str:
                    f"reduced chi2 {fit.get('chi2_red', float('nan')):.3g} "
                    f"(95 % range {fit.get('chi2_range95', [0, 0])[0]:.3g}-{fit.get('chi2_range95', [0, 0])[1]:.3g}); "
                    f"excluded: " + ", ".join(f"{k} {v}" for k, v in fit.get("excluded", {}).items() if v and k != "band"))
+    sel, adequacy = s.get("model_selection") or {}, s.get("adequacy")
+    if sel:
+        out.append(f"  model: {sel.get('chosen')} ({sel.get('reason')})")
+    if adequacy and not adequacy.get("adequate"):
+        from .fit.adequacy import advice
+
+        out.append("  " + advice(adequacy, str(sel.get("chosen", "sdof"))))
     for ch, info in s.get("frf", {}).items():
         if info.get("n_flagged_lines"):
             out.append(f"  warning: {ch}: {info['n_clipped_samples']} clipped samples; "

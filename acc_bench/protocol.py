@@ -97,6 +97,8 @@ class FitSpec:
     coherence_min: float = _f(0.9, lo=0.0, hi=1.0)
     secondary_model: Literal["zoh", "continuous"] = _f("zoh")
     joint: bool = _f(True)
+    model: Literal["sdof", "sdof_mode", "auto"] = _f(
+        "auto", doc="structure: sdof, sdof_mode (one higher mode on the payload) or auto (acc_bench.fit.adequacy)")
 
 
 @dataclasses.dataclass(frozen=True)

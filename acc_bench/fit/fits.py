@@ -295,6 +295,10 @@ def model_response(fit: FitResult, freq_hz: np.ndarray, *, channel: Literal["pri
     """The fitted model at ``freq_hz`` (n,) complex; ``channel`` is needed for a joint fit."""
     ch = _fit_channel(fit, channel)
     f = np.atleast_1d(np.asarray(freq_hz, dtype=float))
+    if fit.structure == "sdof_mode":
+        from .mode_model import mode_model_response
+
+        return mode_model_response(fit, f, ch)
     G, _ = _response(ch, f, _fit_context(fit), _theta_full(fit, fit.values), jac=False)
     return G
 
@@ -324,6 +328,15 @@ def model_band(
     ch = _fit_channel(fit, channel)
     ctx = _fit_context(fit)
     f = np.atleast_1d(np.asarray(freq_hz, dtype=float))
+    if fit.structure == "sdof_mode":
+        from .mode_model import mode_model_band
+
+        if method != "linear":
+            raise DataError("model_band: an sdof_mode fit has the linear (delta-method) band only")
+        G, mag_lo, mag_hi, ph_lo, ph_hi = mode_model_band(fit, f, ch, z=float(scipy.stats.norm.ppf(0.5 + level / 2)))
+        return ModelBand(freq_hz=f, H=G, mag=np.abs(G), mag_lo=mag_lo, mag_hi=mag_hi, phase_deg=np.degrees(np.angle(G)),
+                         phase_lo_deg=np.degrees(ph_lo), phase_hi_deg=np.degrees(ph_hi), level=float(level),
+                         method=method, channel=ch)
     theta = _theta_full(fit, fit.values)
     cols = [ALL_NAMES.index(n) for n in fit.names]
     G, dG = _response(ch, f, ctx, theta, jac=True)

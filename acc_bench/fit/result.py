@@ -50,6 +50,9 @@ class FitResult:
     fitted : names estimated from this data (the others were fixed).
     correlation : (p, p) correlation matrix.
     scale_by_chi2 : whether the covariance was multiplied by ``chi2_red``.
+    adequacy : the model-adequacy verdict (:func:`acc_bench.fit.adequacy.assess`), or None.
+    ci95_kind : (p,) what each ``ci95`` is: "statistical", or the widening method of an
+        inadequate fit (:func:`acc_bench.fit.adequacy.widen`); None means all statistical.
     """
 
     channel: str
@@ -73,6 +76,13 @@ class FitResult:
     fitted: tuple[str, ...] = ()
     correlation: np.ndarray | None = None
     scale_by_chi2: bool = False
+    adequacy: dict | None = None
+    ci95_kind: tuple[str, ...] | None = None
+
+    @property
+    def structure(self) -> str:
+        """The model structure: "sdof", or "sdof_mode" (one higher mode on the payload)."""
+        return "sdof_mode" if "mode_hz" in self.names else "sdof"
 
     def value(self, name: str) -> float:
         """Value of parameter ``name`` (one of :attr:`names`)."""
@@ -91,11 +101,13 @@ class FitResult:
                 "value": float(self.values[i]),
                 "stderr": float(self.stderr[i]),
                 "ci95": [float(self.ci95[i, 0]), float(self.ci95[i, 1])],
+                "ci95_kind": self.ci95_kind[i] if self.ci95_kind else "statistical",
             }
         for name in ("fn_hz", "zeta"):
             if name in self.derived:
                 d = self.derived[name]
-                out[name] = {"value": d["value"], "stderr": d["stderr"], "ci95": list(d["ci95"])}
+                out[name] = {"value": d["value"], "stderr": d["stderr"], "ci95": list(d["ci95"]),
+                             "ci95_kind": d.get("ci95_kind", "statistical")}
         return out
 
     def summary(self) -> dict[str, Any]:
@@ -103,6 +115,7 @@ class FitResult:
         return {
             "channel": self.channel,
             "model": self.model,
+            "structure": self.structure,
             "fitted": list(self.fitted),
             "n_lines_used": self.n_lines_used,
             "excluded": dict(self.excluded),

@@ -220,20 +220,16 @@ def fit_plant(path: Path, p: Protocol, *, delay_samples: float | None = None) ->
     if delay_samples is None:
         delay_samples = float(rf.read_attrs(path).get("io_latency_samples", 0))
     band = tuple(o.band_hz)
-    if sec is not None and o.joint:
-        result = fit_mod.fit_joint(prim.frf, sec.frf, primary_flagged=prim.flagged, secondary_flagged=sec.flagged,
-                                   m_kg=p.bench.m_kg, fs_hz=p.bench.fs_hz, delay_samples=delay_samples,
-                                   model=o.secondary_model, band_hz=band, coherence_min=o.coherence_min)
-        return fit_mod.account_for_estimated_sigma(result, _sigma_dof(prim, sec))
-    pf = fit_mod.fit_primary(prim.frf, flagged=prim.flagged, m_kg=p.bench.m_kg, band_hz=band,
-                             coherence_min=o.coherence_min)
-    if sec is None:
-        return fit_mod.account_for_estimated_sigma(pf, _sigma_dof(prim))
-    # the secondary fit takes the primary's raw covariance; it is corrected once, here
-    sf = fit_mod.fit_secondary(sec.frf, flagged=sec.flagged, primary=pf, m_kg=p.bench.m_kg, fs_hz=p.bench.fs_hz,
-                               delay_samples=delay_samples, model=o.secondary_model, band_hz=band,
-                               coherence_min=o.coherence_min)
-    return fit_mod.account_for_estimated_sigma(sf, _sigma_dof(sec))
+    # the structure (identify.fit.model) with its adequacy verdict: acc_bench.fit.structures
+    from ..fit.structures import fit_channels
+
+    dof = _sigma_dof(prim, sec) if sec is not None and o.joint else _sigma_dof(sec or prim)
+    result, selection = fit_channels(
+        prim.frf, None if sec is None else sec.frf, m_kg=p.bench.m_kg, fs_hz=p.bench.fs_hz,
+        delay_samples=delay_samples, secondary_model=o.secondary_model, band_hz=band, coherence_min=o.coherence_min,
+        primary_flagged=prim.flagged, secondary_flagged=None if sec is None else sec.flagged, sigma_dof=dof,
+        joint=o.joint, structure=o.model)
+    return dataclasses.replace(result, adequacy=dict(result.adequacy or {}, selection=selection))
 
 
 def characterise_noise(path: Path, p: Protocol) -> tuple[dict[str, NoiseStats], str]:
@@ -342,6 +338,10 @@ def summary(path: Path) -> dict[str, Any]:
     out: dict[str, Any] = {"run": str(path)}
     out.update(_plain(fit.as_dict()))
     out["fit"] = _plain(fit.summary())
+    if fit.adequacy:
+        adequacy = dict(fit.adequacy)
+        out["model_selection"] = adequacy.pop("selection", None)
+        out["adequacy"] = _plain(adequacy)
     noise_all = {ch: store_noise.read_noise(path, ch).stats for ch in store_acq.INPUT_CHANNELS
                  if store_noise.has_noise(path, ch)}
     if "payload_acc" in noise_all:

@@ -42,6 +42,9 @@ def write_fit(f: Any, label: str, result: FitResult, *, replace: bool, source: s
     }
     for key in _JSON_FIELDS:
         attrs[f"{key}_json"] = json.dumps(plain(getattr(result, key)))
+    # the adequacy verdict and what each interval is (absent in files written before them)
+    attrs["adequacy_json"] = json.dumps(plain(result.adequacy))
+    attrs["ci95_kind_json"] = json.dumps(None if result.ci95_kind is None else list(result.ci95_kind))
     rf.write_record(f, group(label), arrays, units=units, attrs=attrs, replace=replace)
 
 
@@ -59,6 +62,7 @@ def read_fit(path: str | Path, label: str = "plant") -> FitResult:
         v = float(attrs[name])
         return None if not np.isfinite(v) else v
 
+    kinds = json.loads(attrs.get("ci95_kind_json", "null"))
     return FitResult(
         channel=attrs["channel"], names=tuple(j["names"]), values=arrays["values"], stderr=arrays["stderr"],
         covariance=arrays["covariance"], ci95=arrays["ci95"], units=tuple(j["units"]), derived=j["derived"],
@@ -66,7 +70,8 @@ def read_fit(path: str | Path, label: str = "plant") -> FitResult:
         dof=int(attrs["dof"]), diagnostics=j["diagnostics"], band_hz=band, model=attrs["model"],
         m_kg=float(attrs["m_kg"]), fs_hz=optional("fs_hz"), delay_samples=optional("delay_samples"),
         fitted=tuple(j["fitted"]), correlation=arrays.get("correlation"),
-        scale_by_chi2=bool(attrs["scale_by_chi2"]))
+        scale_by_chi2=bool(attrs["scale_by_chi2"]), adequacy=json.loads(attrs.get("adequacy_json", "null")),
+        ci95_kind=None if kinds is None else tuple(kinds))
 
 
 def has_fit(path: str | Path, label: str = "plant") -> bool:
