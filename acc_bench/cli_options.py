@@ -11,32 +11,57 @@ import typer
 
 from .jsonable import plain
 
+#: 0 with ``--quiet`` (errors only), 1 by default, 2 with ``--verbose``; set by the app's callback.
+VERBOSITY = 1
+
 SetOpt = Annotated[
     Optional[list[str]],
     typer.Option("--set", help="Override a protocol value: dotted.key=value (TOML value). Repeatable."),
 ]
-JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON object instead of tables.")]
-ForceOpt = Annotated[bool, typer.Option("--force", help="Replace existing output or stage groups.")]
+JsonOpt = Annotated[bool, typer.Option("--json", metavar="", help="Print one JSON object instead of tables.")]
+ForceOpt = Annotated[bool, typer.Option("--force", metavar="", help="Replace existing output or stage groups.")]
 DaqOpt = Annotated[
     Optional[str],
     typer.Option("--daq", help="Backend: sim, udp://HOST:PORT, audio:DEVICE, ni:DEVICE (default: the protocol's)."),
 ]
+WaitOpt = Annotated[bool, typer.Option("--wait", metavar="",
+                                       help="When another command is writing the run file, wait for it (else exit 3).")]
 ProtocolArg = Annotated[Path, typer.Argument(exists=True, dir_okay=False, help="Protocol TOML file.")]
 RunArg = Annotated[Path, typer.Argument(help="Run file (HDF5).")]
 
 
 def emit(obj: dict[str, Any], as_json: bool, text: str) -> None:
-    """Print ``obj`` as JSON or ``text`` for a person."""
+    """Print ``obj`` as JSON or ``text`` for a person (nothing with ``--quiet``, JSON still)."""
     if as_json:
         typer.echo(json.dumps(plain(obj), indent=2))
-    else:
+    elif VERBOSITY > 0:
         typer.echo(text)
+
+
+def warn(message: str) -> None:
+    """One ``acc-bench: warning: ...`` line on stderr (shown unless ``--quiet``)."""
+    if VERBOSITY > 0:
+        typer.echo(f"acc-bench: warning: {' '.join(message.split())}", err=True)
 
 
 def progress_factory(enabled: bool) -> Callable[[str], Callable[[int, int], None]] | None:
     """A progress callback ``(label) -> callback(done, total)`` drawing a bar on stderr (a terminal only)."""
-    if not enabled or not sys.stderr.isatty():
+    if not enabled or VERBOSITY == 0:
         return None
+    if not sys.stderr.isatty():  # one line per stage on stdout (stderr keeps the errors), not per percent
+
+        def make_plain(label: str) -> Callable[[int, int], None]:
+            shown = []
+
+            def cb(done: int, total: int) -> None:
+                if not shown:
+                    shown.append(True)
+                    sys.stdout.write(f"acc-bench: identify: {label} ...\n")
+                    sys.stdout.flush()
+
+            return cb
+
+        return make_plain
 
     def make(label: str) -> Callable[[int, int], None]:
         state = {"last": -1}
@@ -82,3 +107,10 @@ def figures_dir(path: Path) -> Path:
 def command_line(name: str) -> str:
     """The command as typed (for the run file's log), or just its name when called as a library."""
     return name + " " + " ".join(sys.argv[2:]) if sys.argv[1:2] == [name] else name
+
+
+def wait_for_writers(wait: bool) -> None:
+    """``--wait``: a writer finding the run file busy waits for the other writer instead of failing."""
+    from .store.lock import set_wait
+
+    set_wait(wait)

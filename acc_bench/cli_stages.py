@@ -12,11 +12,33 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from .cli_options import (DaqOpt, ForceOpt, JsonOpt, ProtocolArg, RunArg, SetOpt, command_line, emit, figures_dir,
-                          load_protocol, progress_factory, protocol_of)
+from .cli_options import (DaqOpt, ForceOpt, JsonOpt, ProtocolArg, RunArg, SetOpt, WaitOpt, command_line, emit,
+                          figures_dir, load_protocol, progress_factory, protocol_of, wait_for_writers, warn)
 from .errors import ExitStatus
 
-FiguresOpt = Annotated[bool, typer.Option("--figures/--no-figures", help="Write PNG figures beside the run file.")]
+FiguresOpt = Annotated[bool, typer.Option("--figures/--no-figures", metavar="", help="Write PNG figures beside the run file.")]
+
+#: Below this gain margin synthesize warns (a common minimum for a loop that must survive the
+#: model's error and the sensor's delay).
+MIN_GAIN_MARGIN_DB = 6.0
+
+
+class Estimator(str, enum.Enum):
+    """The FRF estimators (``identify.frf.estimator``); the command line takes any case."""
+
+    periodic = "periodic"
+    H1 = "H1"
+    H2 = "H2"
+    Hv = "Hv"
+
+
+def _stale_warnings(run: Path, groups: tuple[str, ...]) -> list[str]:
+    from .store import lineage
+
+    out = lineage.warnings(run, groups)
+    for line in out:
+        warn(line)
+    return out
 
 
 def _fmt_q(d: dict[str, Any] | None, fmt: str = "{:.6g}") -> str:
@@ -80,12 +102,14 @@ def identify(
     set_: SetOpt = None,
     daq: DaqOpt = None,
     force: ForceOpt = False,
+    wait: WaitOpt = False,
     figures: FiguresOpt = True,
     as_json: JsonOpt = False,
 ) -> None:
     """Sweep both channels, record sensor noise, estimate FRFs, fit k, c, k_u and R."""
     from .stages import identify as ident
 
+    wait_for_writers(wait)
     lp = load_protocol(protocol, set_)
     s = ident.run_identify(lp, out, daq=daq, force=force, progress=progress_factory(not as_json),
                            command=command_line("identify"))
@@ -96,36 +120,52 @@ def identify(
 
 def frf(
     run: RunArg,
-    estimator: Annotated[Optional[str], typer.Option(help="periodic, H1, H2 or Hv (default: the protocol's).")] = None,
+    estimator: Annotated[Optional[Estimator], typer.Option(case_sensitive=False,
+                                                           help="FRF estimator (default: the protocol's).")] = None,
     set_: SetOpt = None,
     force: ForceOpt = False,
+    wait: WaitOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Estimate the primary and secondary FRFs from a run file's acquisitions."""
     from .stages import identify as ident
 
+    wait_for_writers(wait)
     p = protocol_of(run, set_)
-    frfs = [ident.estimate_frf(run, p, ch, estimator=estimator) for ch in ("primary", "secondary")]
-    ident.write_frfs(run, frfs, force=force, command=f"frf estimator={estimator or p.identify.frf.estimator}")
+    est = estimator.value if estimator is not None else None
+    if not force:
+        from .store import runfile as rf
+
+        there = [f"/frf/{ch}" for ch in ("primary", "secondary") if rf.has_group(run, f"frf/{ch}")]
+        if there:
+            from .errors import RunFileError
+
+            raise RunFileError(f"{run}: {', '.join(there)} exist; use --force to replace them")
+    frfs = [ident.estimate_frf(run, p, ch, estimator=est) for ch in ("primary", "secondary")]
+    ident.write_frfs(run, frfs, force=force, command=f"frf estimator={est or p.identify.frf.estimator}")
     res = {r.label: {"n_lines": r.frf.n_lines, "n_avg": int(r.frf.n_avg), **r.info()} for r in frfs}
     emit(res, as_json, "\n".join(f"frf/{ch}: {v['estimator']}, {v['n_lines']} lines, {v['n_avg']} averages, "
                                  f"{v['n_flagged_lines']} flagged" for ch, v in res.items()))
 
 
-def fit(run: RunArg, set_: SetOpt = None, force: ForceOpt = False, as_json: JsonOpt = False) -> None:
+def fit(run: RunArg, set_: SetOpt = None, force: ForceOpt = False, wait: WaitOpt = False,
+        as_json: JsonOpt = False) -> None:
     """Fit k, c (m known) and k_u to the stored FRFs, with covariance and 95 % intervals."""
     from .stages import identify as ident
 
+    wait_for_writers(wait)
     p = protocol_of(run, set_)
     ident.write_fit(run, ident.fit_plant(run, p), force=force, command="fit")
     s = ident.summary(run)
     emit(s, as_json, _identify_table(s))
 
 
-def noise(run: RunArg, set_: SetOpt = None, force: ForceOpt = False, as_json: JsonOpt = False) -> None:
+def noise(run: RunArg, set_: SetOpt = None, force: ForceOpt = False, wait: WaitOpt = False,
+        as_json: JsonOpt = False) -> None:
     """Noise statistics of both accelerometers from the quiet record, and R for the Kalman filter."""
     from .stages import identify as ident
 
+    wait_for_writers(wait)
     p = protocol_of(run, set_)
     stats, group = ident.characterise_noise(run, p)
     ident.write_noise(run, stats, group, force=force, command="noise")
@@ -148,6 +188,7 @@ def sweep(
     out: Annotated[Path, typer.Option("-o", "--out", help="Output stem: writes STEM.h5, STEM.csv and STEM.png.")],
     channel: Annotated[SweepChannel, typer.Option(help="Which excitation of the protocol.")] = SweepChannel.primary,
     set_: SetOpt = None,
+    force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Generate a protocol's excitation: the drive as HDF5 and CSV, and a plot of it."""
@@ -163,6 +204,11 @@ def sweep(
     rng = np.random.default_rng([p.sim.seed if p.sim else 0, 100 + (channel.value == "secondary")])
     exc = ident.build_excitation(cfg, p.bench.fs_hz, rng)
     stem = out.with_suffix("")
+    existing = [str(stem.with_suffix(x)) for x in (".h5", ".csv", ".png") if stem.with_suffix(x).exists()]
+    if existing and not force:
+        from .errors import RunFileError
+
+        raise RunFileError(f"{', '.join(existing)} exist; use --force to replace them or choose another -o")
     stem.parent.mkdir(parents=True, exist_ok=True)
     rf.write_drive_file(stem.with_suffix(".h5"), exc, protocol_text=lp.text, protocol_sha256=lp.sha256)
     np.savetxt(stem.with_suffix(".csv"), np.column_stack([exc.time_s(), exc.signal]), delimiter=",",
@@ -184,66 +230,121 @@ def synthesize(
     set_: SetOpt = None,
     allow_unstable: Annotated[bool, typer.Option("--allow-unstable", help="Keep an unstable or marginal design.")] = False,
     force: ForceOpt = False,
+    wait: WaitOpt = False,
     figures: Annotated[bool, typer.Option("--figures/--no-figures", help="Write the Bode figure.")] = True,
     as_json: JsonOpt = False,
 ) -> None:
     """Design feedforward, LQR, Kalman filter and Luenberger observer, with stability checks."""
     from .stages import synthesize as synth
 
+    wait_for_writers(wait)
+    notes: list[str] = []
+    fig_dir: Path | None
     if source.suffix.lower() == ".toml":
         design = synth.synthesize_plant_file(source, out=out, overrides=set_ or (), allow_unstable=allow_unstable,
                                              force=force)
-        fig_dir = figures_dir(out if out is not None else source)
+        # without -o nothing is stored, and nothing is written beside the plant file (which may
+        # be in the repository): the design is printed only
+        fig_dir = figures_dir(out) if out is not None else None
+        if out is None:
+            notes.append(f"the design is not saved: give -o RUN to keep it (then `acc-bench evaluate RUN` runs it "
+                         f"on a simulated bench of {source.name})")
     else:
+        if out is not None:
+            from .errors import ProtocolError
+
+            raise ProtocolError(f"-o is for a plant file; the design of {source} is stored in it")
+        stale = _stale_warnings(source, ("fit/plant",))
         design = synth.synthesize_run(source, protocol_of(source, set_), allow_unstable=allow_unstable, force=force,
                                       command="synthesize" + "".join(f" --set {x}" for x in set_ or ()))
         fig_dir = figures_dir(source)
+        notes += stale
     s = synth.summary(design)
-    if figures:
+    for r in s["stability"]:
+        gm = r["gain_margin_db"]
+        if r["stable"] and gm is not None and gm < MIN_GAIN_MARGIN_DB:
+            line = (f"the {r['observer']} loop's gain margin is {gm:.1f} dB (< {MIN_GAIN_MARGIN_DB:g} dB): lower the "
+                    f"LQR weights (--set design.lqr_q=[{s['lqr']['Q_l'][0] / 10:g}, {s['lqr']['Q_l'][1] / 10:g}]) "
+                    f"or raise --set design.lqr_r={10 * s['lqr']['R_l']:g}")
+            if r["observer"] == "luenberger":
+                line += ", or slow its observer (--set design.luenberger_speed=...)"
+            warn(line)
+            notes.append(line)
+    s["notes"] = notes
+    if figures and fig_dir is not None:
         s["figures"] = [str(synth.write_bode(design, fig_dir))]
-    emit(s, as_json, synth.table(s) + ("\n\n  figure: " + s["figures"][0] if s.get("figures") else ""))
+    text = synth.table(s) + ("\n\n  figure: " + s["figures"][0] if s.get("figures") else "")
+    if out is None and source.suffix.lower() == ".toml":
+        text += "\n\n  note: " + notes[0]
+    emit(s, as_json, text)
 
 
 def evaluate(
     run: RunArg,
-    report: Annotated[bool, typer.Option("--report", help="Write the HTML report, its PNGs and a metrics CSV.")] = False,
+    report: Annotated[bool, typer.Option("--report", metavar="",
+                                         help="Write the HTML report, its PNGs and a metrics CSV.")] = False,
+    report_dir: Annotated[Optional[Path], typer.Option("--report-dir", file_okay=False,
+                                                       help="Folder of the report (default: RUN's stem + _report "
+                                                            "beside it); implies --report.")] = None,
     model_error: Annotated[float, typer.Option("--model-error", min=-0.9, max=0.9,
                                                help="Design on a model with k and c scaled by (1 - E), e.g. 0.2.")] = 0.0,
-    noise: Annotated[bool, typer.Option("--noise/--no-noise", help="Sensor noise in the closed-loop simulation.")] = True,
+    noise: Annotated[bool, typer.Option("--noise/--no-noise", metavar="",
+                                        help="Sensor noise in the closed-loop simulation.")] = True,
     q: Annotated[Optional[list[float]], typer.Option("--q", help="Kalman q values to compare (repeatable).")] = None,
-    estimator_study: Annotated[bool, typer.Option("--estimator-study", help="Also run the paper's Fig. 4 estimator study.")] = False,
+    estimator_study: Annotated[bool, typer.Option("--estimator-study", metavar="",
+                                                  help="Also run the paper's Fig. 4 estimator study.")] = False,
+    scale_sweep: Annotated[bool, typer.Option("--scale-sweep/--no-scale-sweep", metavar="",
+                                              help="Scale the sweep down when a configuration's predicted peak coil "
+                                                   "command would exceed 80 % of the coil's limit.")] = True,
     label: Annotated[str, typer.Option(help="Name of the /eval group (default from the options).")] = "",
     set_: SetOpt = None,
     daq: DaqOpt = None,
     force: ForceOpt = False,
+    wait: WaitOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Closed-loop sweeps (passive, feedforward, model-based ACC, proposed ACC), metrics, report."""
+    from . import cli_progress
     from .stages import evaluate as es
 
+    wait_for_writers(wait)
     p = protocol_of(run, set_)
     opts = es.EvalOptions(model_error=model_error, noise=noise, q_values=tuple(q or ()), label=label,
-                          estimator_study=estimator_study)
-    evaluation, checks, study = es.run_evaluate(run, p, opts, daq=daq, force=force,
-                                                command="evaluate" + (f" --model-error {model_error:g}" if model_error else "")
-                                                + ("" if noise else " --no-noise"))
-    obj: dict[str, Any] = {"run": str(run), "group": f"eval/{opts.group}", "resonance_hz": evaluation.resonance_hz,
-                           "noise": evaluation.noise, "model_error": model_error,
-                           "metrics": {m.name: m.as_dict() for m in evaluation.metrics},
-                           "thresholds": [c.as_dict() for c in checks]}
-    text = es.metrics_table_text(evaluation)
-    if checks:
-        text += "\n\n" + "\n".join(f"  {'PASS' if c.passed else 'FAIL'}  {c.configuration}: {c.metric} = {c.value:.2f} "
-                                   f"({c.kind} {c.limit:.2f})" for c in checks)
-    if study is not None:
-        obj["estimator_study"] = study.as_dicts()
-        text += "\n\n" + study.table()
-    if report:
-        from .report import write_evaluation_report
+                          estimator_study=estimator_study, scale_sweep=scale_sweep)
+    notes = _stale_warnings(run, ("design/acc",))
+    sweep_notes: list[str] = []
+    with cli_progress.stages("evaluate", enabled=not as_json) as say:
+        evaluation, checks, study = es.run_evaluate(
+            run, p, opts, daq=daq, force=force, notes=sweep_notes, progress=say,
+            command="evaluate" + (f" --model-error {model_error:g}" if model_error else "")
+            + ("" if noise else " --no-noise"))
+        for line in sweep_notes:
+            warn(line)
+        notes += sweep_notes
+        obj: dict[str, Any] = {"run": str(run), "group": f"eval/{opts.group}", "resonance_hz": evaluation.resonance_hz,
+                               "noise": evaluation.noise, "model_error": model_error,
+                               "metrics": {m.name: m.as_dict() for m in evaluation.metrics},
+                               "thresholds": [c.as_dict() for c in checks]}
+        if notes:
+            obj["notes"] = notes
+        text = es.metrics_table_text(evaluation)
+        if model_error:
+            text = (f"designs on a model with k and c scaled by (1 - {model_error:g}) = {1 - model_error:g} "
+                    f"(/eval/{opts.group}); the bench is unchanged\n" + text)
+        if checks:
+            text += "\n\n" + "\n".join(f"  {'PASS' if c.passed else 'FAIL'}  {c.configuration}: {c.metric} = "
+                                       f"{c.value:.2f} ({c.kind} {c.limit:.2f})" for c in checks)
+        if study is not None:
+            obj["estimator_study"] = study.as_dicts()
+            text += "\n\n" + study.table()
+        if report or report_dir is not None:
+            from .report import write_evaluation_report
 
-        path = write_evaluation_report(run, p, evaluation, checks, study, opts, run.with_name(run.stem + "_report"))
-        obj["report"] = str(path)
-        text += f"\n\nreport: {path}"
+            say("report")
+            folder = report_dir if report_dir is not None else run.with_name(run.stem + "_report")
+            path = write_evaluation_report(run, p, evaluation, checks, study, opts, folder)
+            obj["report"] = str(path)
+            text += f"\n\nreport: {path}"
     emit(obj, as_json, text)
     if checks and not all(c.passed for c in checks):
         raise typer.Exit(int(ExitStatus.ERROR))

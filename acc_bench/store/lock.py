@@ -150,11 +150,12 @@ def remove_stale_copies(path: Path) -> None:
 def commit_gate(path: Path, *, exclusive: bool) -> Iterator[None]:
     """Hold the commit gate: exclusive while a commit is applied, shared while a reader reads.
 
-    A reader in a directory it cannot write (no lock file, none creatable) reads without it.
+    A reader never creates the lock file: where there is none, no writer has opened the file
+    since it was created, and the reader reads without the gate.
     """
     lp = lock_path(path)
     try:
-        fd = os.open(lp, os.O_RDWR | os.O_CREAT, 0o644)
+        fd = os.open(lp, os.O_RDWR if exclusive else os.O_RDONLY)
     except OSError:
         if exclusive:
             raise
@@ -186,7 +187,7 @@ def _recover_as_reader(path: Path) -> None:
     try:
         fd = os.open(lock_path(path), os.O_RDWR | os.O_CREAT, 0o644)
     except OSError:
-        return  # a read-only place: nobody can have written there
+        return  # a place this user cannot write: leave the journal to a writer
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
