@@ -15,7 +15,7 @@ import sys
 
 import typer
 
-from . import cli_stages, cli_tools
+from . import cli_interchange, cli_stages, cli_tools
 from .cli_options import JsonOpt, ProtocolArg, RunArg, SetOpt, emit
 from .errors import EXIT_STATUS_TABLE, AbortedError, AccBenchError, ExitStatus
 
@@ -35,6 +35,7 @@ for _command in (cli_stages.identify, cli_stages.frf, cli_stages.fit, cli_stages
     app.command()(_command)
 app.command("paper-figures")(cli_tools.paper_figures)
 app.command("target-emulator")(cli_tools.target_emulator)
+app.command("import")(cli_interchange.import_)
 
 
 @protocol_app.command("check")

@@ -50,6 +50,9 @@ class BenchSpec:
     daq: str = _f("sim", doc="backend URL: sim, udp://HOST:PORT, audio:DEVICE, ni:DEVICE")
     daq_options: dict[str, Any] = _f({}, doc="options for the real backend (calibration, channel map, "
                                            "gRPC target, ...), checked by the backend's own config")
+    io_delay_samples: float | None = _f(None, lo=0.0, unit="samples",
+                                        doc="the secondary path's declared I/O delay (default: the backend's "
+                                            "measured latency, run-file attribute io_latency_samples)")
 
 
 # ----------------------------------------------------------------------------- [sim]

@@ -217,6 +217,8 @@ def fit_plant(path: Path, p: Protocol, *, delay_samples: float | None = None) ->
     prim = store_frf.read_frf(path, "primary")
     sec = store_frf.read_frf(path, "secondary") if store_frf.has_frf(path, "secondary") else None
     o = p.identify.fit
+    if delay_samples is None and p.bench.io_delay_samples is not None:
+        delay_samples = float(p.bench.io_delay_samples)  # the bench's declared delay wins
     if delay_samples is None:
         delay_samples = float(rf.read_attrs(path).get("io_latency_samples", 0))
     band = tuple(o.band_hz)

@@ -1,0 +1,264 @@
+"""acc-bench import: recordings written by other tools' libraries, analysed by frf and fit.
+
+The recordings are NOT made by acc-bench's simulator: a base-excited SDOF that is not the
+paper's (m 1.2 kg, k 8e4 N/m, c 25 N s/m, k_u 3 N/V, f_n 41.1 Hz, zeta 0.040) is simulated
+here with scipy (the first-order-hold equivalent, exact for the piecewise-linear input that
+``scipy.signal.lsim`` assumes, at 4x the recorded rate, then decimated) plus white sensor noise,
+and written with pandas, scipy.io, h5py, npTDMS and pyuff.
+
+Tolerances: with 60 s at 5 kHz, Welch H1 (16384-sample Hann segments, 36 averages) and the
+payload noise (0.01 m/s^2 RMS against a ~1 m/s^2 response) the fit's standard errors are about
+0.03 % (k), 0.4 % (c) and 0.005 % (k_u) (measured: ``acc-bench fit --json``); the issue's 0.5 %,
+3 % and 1 % are more than five standard errors wide, and the window's leakage bias on the 3.3 Hz
+wide resonance (0.3 Hz lines) is below 0.1 % in c.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.signal as sig
+
+from acc_bench.cli import main
+from acc_bench.store import acq as store_acq
+from acc_bench.store import fit as store_fit
+from acc_bench.store import runfile as rf
+
+M, K, C, KU = 1.2, 8e4, 25.0, 3.0
+FS = 5000.0
+SET_M = ["--set", f"bench.m_kg={M}"]
+
+
+def sdof_records(fs: float = FS, duration_s: float = 60.0, seed: int = 3, over: int = 4):
+    """(primary, secondary) channel dicts of the SDOF above: base excitation, then the coil."""
+    rng = np.random.default_rng(seed)
+    fsim = fs * over
+    n = int(duration_s * fs) * over
+    band = sig.butter(4, [5.0, 250.0], btype="bandpass", fs=fsim, output="sos")
+
+    def drive(rms: float) -> np.ndarray:
+        x = sig.sosfilt(band, rng.standard_normal(n + 20000))[20000:]
+        return rms * x / np.std(x)
+
+    def respond(num, den, u):
+        (b, a, _dt) = sig.cont2discrete((num, den), 1 / fsim, method="foh")
+        return sig.lfilter(np.ravel(b), a, u)
+
+    ab = drive(1.0)
+    v = drive(0.5)
+    pick = slice(0, None, over)
+    nn = n // over
+    prim = {"base_acc": ab[pick] + rng.normal(0, 0.002, nn),
+            "payload_acc": respond([C, K], [M, C, K], ab)[pick] + rng.normal(0, 0.01, nn)}
+    sec = {"payload_acc": respond([KU, 0, 0], [M, C, K], v)[pick] + rng.normal(0, 0.01, nn), "coil_v": v[pick],
+           "base_acc": rng.normal(0, 0.002, nn)}
+    return prim, sec
+
+
+@pytest.fixture(scope="module")
+def records():
+    return sdof_records()
+
+
+# ----------------------------------------------------------------------------- writers (the formats' own libraries)
+def write_csv(path: Path, chans: dict, *, time: bool = False, units: bool = False) -> None:
+    import pandas as pd
+
+    cols = {}
+    if time:
+        cols["time_s"] = np.arange(len(next(iter(chans.values())))) / FS
+    for k, v in chans.items():
+        cols[f"{k} [{'V' if k.endswith('_v') else 'm/s^2'}]" if units else k] = v
+    pd.DataFrame(cols).to_csv(path, index=False, float_format="%.17g")
+
+
+def write_mat5(path: Path, chans: dict, *, fs: float | None = FS) -> None:
+    import scipy.io
+
+    scipy.io.savemat(path, {**chans, **({"fs_hz": fs} if fs else {})})
+
+
+def write_mat73(path: Path, chans: dict, *, fs: float | None = FS) -> None:
+    """A v7.3 file as MATLAB writes it: HDF5 behind a 512-byte MAT header, column vectors stored
+    as 1 x N datasets with a MATLAB_class attribute."""
+    import h5py
+
+    with h5py.File(path, "w", userblock_size=512) as f:
+        for k, v in {**chans, **({"fs_hz": np.array([fs])} if fs else {})}.items():
+            d = f.create_dataset(k, data=np.asarray(v, dtype=float).reshape(1, -1))
+            d.attrs["MATLAB_class"] = np.bytes_("double")
+    head = b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Tue Dec 15 12:00:00 2026 HDF5 schema 1.00 ."
+    with open(path, "r+b") as fh:
+        fh.write(head.ljust(116, b" ") + b"\x00" * 8 + b"\x00\x02" + b"IM")
+
+
+def write_tdms(path: Path, chans: dict, *, fs: float | None = FS, group: str = "rec") -> None:
+    from nptdms import ChannelObject, TdmsWriter
+
+    with TdmsWriter(str(path)) as w:
+        w.write_segment([ChannelObject(group, k, np.asarray(v), properties={
+            **({"wf_increment": 1.0 / fs} if fs else {}), "unit_string": "V" if k.endswith("_v") else "m/s^2"})
+            for k, v in chans.items()])
+
+
+def write_uff(path: Path, chans: dict, *, fs: float = FS, func_type: int = 1) -> None:
+    from acc_bench.formats import uff
+
+    recs = [uff.record_58(k, func_type, np.arange(len(v)) / fs, v, unit="V" if k.endswith("_v") else "m/s^2",
+                          x_unit="s", even_inc=1.0 / fs, rsp_node=i + 1) for i, (k, v) in enumerate(chans.items())]
+    uff.write_58(str(path), recs)
+
+
+WRITERS = {"csv": (write_csv, ".csv", lambda k: k), "mat5": (write_mat5, ".mat", lambda k: k),
+           "mat73": (write_mat73, ".mat", lambda k: k), "tdms": (write_tdms, ".tdms", lambda k: f"rec/{k}"),
+           "uff58": (write_uff, ".uff", lambda k: k)}
+
+
+def _cli(*args) -> int:
+    return main([str(a) for a in args])
+
+
+def _maps(names, src) -> list[str]:
+    out = []
+    for k in names:
+        out += ["--map", f"{k}={src(k)}"]
+    return out
+
+
+# ----------------------------------------------------------------------------- recovery
+@pytest.mark.parametrize("fmt", list(WRITERS))
+def test_import_frf_fit_recovers_the_sdof(fmt, records, tmp_path):
+    prim, sec = records
+    write, suffix, src = WRITERS[fmt]
+    write(tmp_path / f"prim{suffix}", prim)
+    write(tmp_path / f"sec{suffix}", sec)
+    run = tmp_path / "run.h5"
+    rate = ["--fs-hz", FS] if fmt == "csv" else []
+    assert _cli("import", tmp_path / f"prim{suffix}", "-o", run, "--role", "primary",
+                *_maps(prim, src), *rate, *SET_M) == 0
+    assert _cli("import", tmp_path / f"sec{suffix}", "-o", run, "--role", "secondary",
+                *_maps(["payload_acc", "coil_v"], src), *rate) == 0
+    acq = store_acq.read_latest(run, "primary")
+    assert acq.fs_hz == FS and acq.attrs["format"] == fmt and acq.attrs["role"] == "primary"
+    assert acq.attrs["source_sha256"] == hashlib.sha256((tmp_path / f"prim{suffix}").read_bytes()).hexdigest()
+    np.testing.assert_allclose(acq.channels["payload_acc"], prim["payload_acc"], rtol=0, atol=1e-12)
+    assert rf.has_group(run, "provenance/imports/001_primary")
+    assert _cli("frf", run) == 0 and _cli("fit", run) == 0
+    fit = store_fit.read_fit(run).as_dict()
+    assert fit["k_n_per_m"]["value"] == pytest.approx(K, rel=0.005)
+    assert fit["c_ns_per_m"]["value"] == pytest.approx(C, rel=0.03)
+    assert fit["ku_n_per_v"]["value"] == pytest.approx(KU, rel=0.01)
+
+
+def test_time_column_units_and_noise_record(records, tmp_path):
+    """A CSV with its rate in a time column and units in the headers; a quiet record for noise."""
+    prim, _ = records
+    write_csv(tmp_path / "p.csv", prim, time=True, units=True)
+    run = tmp_path / "run.h5"
+    assert _cli("import", tmp_path / "p.csv", "-o", run, "--role", "primary", "--map", "time=time_s",
+                "--map", "base_acc=base_acc", "--map", "payload_acc=payload_acc [m/s^2]", *SET_M) == 0
+    assert store_acq.read_latest(run, "primary").fs_hz == FS
+    rng = np.random.default_rng(9)
+    quiet = {"base_acc": rng.normal(0.01, 0.002, 100_000), "payload_acc": rng.normal(-0.02, 0.01, 100_000)}
+    # in g: converted to m/s^2 on import
+    write_tdms(tmp_path / "q.tdms", {k: v / 9.80665 for k, v in quiet.items()})
+    from nptdms import TdmsFile
+
+    assert TdmsFile.read(tmp_path / "q.tdms")["rec"]["base_acc"].properties["unit_string"] == "m/s^2"
+    assert _cli("import", tmp_path / "q.tdms", "-o", run, "--role", "noise", "--map", "base_acc=rec/base_acc",
+                "--map", "payload_acc=rec/payload_acc") == 0
+    got = store_acq.read_latest(run, "noise").channels["payload_acc"]
+    np.testing.assert_allclose(got, quiet["payload_acc"] / 9.80665, rtol=1e-15)  # declared m/s^2: kept as is
+    assert _cli("noise", run) == 0
+
+
+def test_g_units_are_converted(tmp_path):
+    import pandas as pd
+
+    x = np.linspace(-1, 1, 5000)
+    pd.DataFrame({"a [g]": x, "b [g]": 2 * x}).to_csv(tmp_path / "g.csv", index=False, float_format="%.17g")
+    run = tmp_path / "run.h5"
+    assert _cli("import", tmp_path / "g.csv", "-o", run, "--role", "noise", "--map", "base_acc=a",
+                "--map", "payload_acc=b", "--fs-hz", 1000, *SET_M) == 0
+    np.testing.assert_allclose(store_acq.read_latest(run, "noise").channels["base_acc"], x * 9.80665, rtol=1e-15)
+
+
+# ----------------------------------------------------------------------------- bad input
+def _digest(p: Path) -> str:
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+@pytest.fixture()
+def existing_run(tmp_path):
+    """A run with one imported primary record, and the small files the bad imports start from."""
+    rng = np.random.default_rng(1)
+    ch = {"base_acc": rng.standard_normal(4000), "payload_acc": rng.standard_normal(4000)}
+    write_csv(tmp_path / "ok.csv", ch)
+    run = tmp_path / "run.h5"
+    assert _cli("import", tmp_path / "ok.csv", "-o", run, "--role", "primary", "--map", "base_acc=base_acc",
+                "--map", "payload_acc=payload_acc", "--fs-hz", FS, *SET_M) == 0
+    return run, ch
+
+
+def _bad_cases(tmp_path: Path, ch: dict) -> dict[str, tuple[list, str]]:
+    import pandas as pd
+
+    nan = dict(ch, payload_acc=np.where(np.arange(4000) == 17, np.nan, ch["payload_acc"]))
+    write_csv(tmp_path / "nan.csv", nan)
+    write_mat5(tmp_path / "len.mat", {"base_acc": ch["base_acc"], "payload_acc": ch["payload_acc"][:-5]})
+    write_mat5(tmp_path / "norate.mat", ch, fs=None)
+    write_tdms(tmp_path / "rate.tdms", ch, fs=4000.0)
+    write_uff(tmp_path / "frf4.uff", ch, func_type=4)
+    (tmp_path / "what.xyz").write_bytes(b"\x00\x01 not a recording")
+    pd.DataFrame({"base_acc": ch["base_acc"], "payload_acc": ["x"] * 4000}).to_csv(tmp_path / "text.csv", index=False)
+    pd.DataFrame({"base_acc [furlong]": ch["base_acc"], "payload_acc": ch["payload_acc"]}).to_csv(
+        tmp_path / "unit.csv", index=False)
+    m = ["--map", "base_acc=base_acc", "--map", "payload_acc=payload_acc"]
+    return {
+        "missing column": (["ok.csv", "--map", "base_acc=base_acc", "--map", "payload_acc=nope", "--fs-hz", FS],
+                           "no channel 'nope'"),
+        "missing target": (["ok.csv", "--map", "base_acc=base_acc", "--fs-hz", FS], "needs --map payload_acc"),
+        "NaN": (["nan.csv", *m, "--fs-hz", FS], "sample 17"),
+        "lengths": (["len.mat", *m], "different lengths"),
+        "absent rate": (["norate.mat", *m], "no sample rate"),
+        "wrong rate": (["rate.tdms", "--map", "base_acc=rec/base_acc", "--map", "payload_acc=rec/payload_acc",
+                        "--fs-hz", FS], "disagree"),
+        "rate of the run": (["rate.tdms", "--map", "base_acc=rec/base_acc", "--map", "payload_acc=rec/payload_acc"],
+                            "runs at bench.fs_hz"),
+        "function type": (["frf4.uff", *m], "function type 4"),
+        "unknown format": (["what.xyz", *m, "--fs-hz", FS], "unknown format"),
+        "not a number": (["text.csv", *m, "--fs-hz", FS], "not a number"),
+        "unit": (["unit.csv", *m, "--fs-hz", FS], "furlong"),
+        "no file": (["absent.csv", *m, "--fs-hz", FS], "no such file"),
+    }
+
+
+def test_bad_input_is_one_line_exit_3_and_nothing_written(existing_run, tmp_path, capsys):
+    run, ch = existing_run
+    before = _digest(run)
+    for what, (args, needle) in _bad_cases(tmp_path, ch).items():
+        capsys.readouterr()
+        for target, extra in ((run, []), (tmp_path / f"new_{what.replace(' ', '_')}.h5", SET_M)):
+            if what == "rate of the run" and target != run:
+                continue
+            code = _cli("import", tmp_path / args[0], "-o", target, "--role", "noise", *args[1:], *extra)
+            err = capsys.readouterr().err.strip()
+            assert code == 3, (what, err)
+            assert len(err.splitlines()) == 1 and needle in err, (what, err)
+            assert _digest(run) == before, what
+            assert not (target.exists() and target != run), what
+    assert not [p for p in tmp_path.iterdir() if ".import-" in p.name or ".tmp-" in p.name]
+
+
+def test_new_run_needs_the_mass_and_append_refuses_set(existing_run, tmp_path, capsys):
+    run, _ = existing_run
+    assert _cli("import", tmp_path / "ok.csv", "-o", tmp_path / "n.h5", "--role", "noise", "--map",
+                "base_acc=base_acc", "--map", "payload_acc=payload_acc", "--fs-hz", FS) == 3
+    assert "bench.m_kg" in capsys.readouterr().err and not (tmp_path / "n.h5").exists()
+    before = _digest(run)
+    assert _cli("import", tmp_path / "ok.csv", "-o", run, "--role", "noise", "--map", "base_acc=base_acc",
+                "--map", "payload_acc=payload_acc", "--fs-hz", FS, *SET_M) == 3
+    assert "--force" in capsys.readouterr().err and _digest(run) == before
