@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -21,7 +21,9 @@ from ..jsonable import plain as _plain
 from ..protocol import Protocol
 from ..store import design as store_design
 from ..store import evaluation as store_eval
+from ..store import lineage
 from ..store import runfile as rf
+from . import sweep_sizing
 from .identify import build_excitation
 from .synthesize import design_kwargs
 
@@ -35,6 +37,9 @@ class EvalOptions:
     q_values: tuple[float, ...] = ()
     label: str = ""
     estimator_study: bool = False
+    #: scale the sweep down when a configuration's predicted peak command would exceed
+    #: :data:`~acc_bench.stages.sweep_sizing.COMMAND_FRACTION` of the coil's limit
+    scale_sweep: bool = True
 
     @property
     def group(self) -> str:
@@ -62,9 +67,49 @@ def _designs(base, path: Path, p: Protocol, opts: EvalOptions):
                                 design_options=kw)
 
 
+def _sim_runner(cfg, sweep, sizing: sweep_sizing.SweepSizing, *, noise: bool, rng, n_transient_periods: int,
+                notes: list[str], progress: Callable[[str], None]):
+    """Run one configuration's closed-loop sweep; a saturation stop is re-run to the end and noted
+    (its metrics are those of the saturated loop), a divergence names the amplitude that would fit."""
+    from .. import closedloop as cl
+    from ..errors import UnstableError
+
+    def run(c, sw):
+        progress(f"closed-loop sweep: {c.name}")
+        kw = dict(noise=noise, rng=rng, n_transient_periods=n_transient_periods, label=c.name)
+        try:
+            return cl.closed_loop_sweep(cfg, c.controller, sw, saturation_stop_fraction=0.5, **kw)
+        except UnstableError as exc:
+            rec = getattr(exc, "record", None)
+            fit_v = sizing.fitting_amplitude_v
+            hint = (f"; a sweep amplitude of {fit_v:.3g} V would keep its predicted command under "
+                    f"{100 * sweep_sizing.COMMAND_FRACTION:.0f} % of {sizing.limit_v:.3g} V"
+                    if math.isfinite(fit_v) else "")
+            if rec is None or rec.reason != "coil saturated or ADC overloaded":
+                raise UnstableError(f"{exc}{hint}") from None
+            if not sweep_sizing.linear_loop_stable(cfg, c.controller):
+                raise  # an unstable loop's saturated limit cycle: nothing to measure
+        result = cl.closed_loop_sweep(cfg, c.controller, sw, saturation_stop_fraction=None, **kw)
+        n = result.record.n_saturated
+        notes.append(f"{c.name}: the coil saturated in {n} of {result.record.coil_v.size} samples "
+                     f"({100 * n / max(result.record.coil_v.size, 1):.1f} %): its metrics are those of a saturated "
+                     f"loop{hint}")
+        return result
+
+    return run
+
+
 def run_evaluate(path: Path, p: Protocol, opts: EvalOptions, *, daq: str | None = None, force: bool = False,
-                 command: str = "evaluate"):
-    """Closed-loop sweeps of every configuration; writes ``/eval/<group>``; returns the Evaluation."""
+                 command: str = "evaluate", notes: list[str] | None = None,
+                 progress: Callable[[str], None] | None = None):
+    """Closed-loop sweeps of every configuration; writes ``/eval/<group>``; returns the Evaluation.
+
+    ``notes`` (when given) collects one line per thing the user should know: the sweep scaled to
+    the coil's range, a configuration that saturated.  ``progress`` is called with a short
+    message as each step starts.
+    """
+    notes = [] if notes is None else notes
+    say = progress or (lambda msg: None)
     url = daq or p.bench.daq
     if url != "sim":
         from ..daq.base import parse_backend_url
@@ -89,23 +134,37 @@ def run_evaluate(path: Path, p: Protocol, opts: EvalOptions, *, daq: str | None 
     configs = metrics.configurations(designs, kinds=tuple(p.evaluate.configurations), u_max_v=p.evaluate.u_max_v,
                                     td_enabled=p.design.td_enabled)
     resonance = base.plant.fn_hz  # the identified model's, whatever model the designs use
+    say("sizing the sweep")
+    sizing = sweep_sizing.size_sweep(cfg, base.plant, configs, sweep, amplitude_v=p.evaluate.sweep.amplitude_v,
+                                     u_max_v=p.evaluate.u_max_v)
+    if not opts.scale_sweep:
+        sizing = dataclasses.replace(sizing, scale=1.0)
+    if sizing.scaled:
+        notes.append(sizing.message())
+        sweep = sweep_sizing.scaled(sweep, sizing.scale)
     if url == "sim":
+        runner = _sim_runner(cfg, sweep, sizing, noise=opts.noise, rng=rng if opts.noise else None,
+                             n_transient_periods=p.evaluate.sweep.n_transient_periods, notes=notes, progress=say)
         evaluation = metrics.evaluate_configurations(cfg, configs, sweep, resonance_hz=resonance, noise=opts.noise,
                                                     rng=rng if opts.noise else None,
-                                                    n_transient_periods=p.evaluate.sweep.n_transient_periods)
+                                                    n_transient_periods=p.evaluate.sweep.n_transient_periods,
+                                                    runner=runner)
     else:
         evaluation = _evaluate_on_target(url, p, cfg, configs, sweep, resonance, opts)
     th = metrics.Thresholds(**dataclasses.asdict(p.evaluate.thresholds))
     checks = metrics.check_thresholds(evaluation.metrics, th)
     study = None
     if opts.estimator_study:
+        say("estimator study")
         study = studies.estimator_study(cfg, rng=np.random.default_rng([seed, 300]), model=base.plant,
                                        R=base.R, noise_var=cfg.sensors["payload_acc"].noise_var,
                                        noise_mean=cfg.sensors["payload_acc"].noise_mean,
                                        design_options={k: v for k, v in design_kwargs(p.design).items() if k != "q"})
+    sources = lineage.fingerprints(path, (store_design.GROUP,))
     with rf.transaction(path, command=command) as f:
         store_eval.write_evaluation(f, group, evaluation, checks, model_error=opts.model_error, backend=url,
                                     replace=force)
+        lineage.stamp(f, group, sources)
         if study is not None:
             store_eval.write_estimator_study(f, study)
     return evaluation, checks, study

@@ -43,6 +43,7 @@ from ..protocol import ExcitationSpec, LoadedProtocol, Protocol
 from ..store import acq as store_acq
 from ..store import fit as store_fit
 from ..store import frf as store_frf
+from ..store import lineage
 from ..store import noise as store_noise
 from ..store import runfile as rf
 from ..store.acq import StoredAcq
@@ -255,8 +256,10 @@ def write_frfs(path: Path, frfs: Sequence[StoredFrf], *, force: bool, command: s
 
 
 def write_fit(path: Path, fit: FitResult, *, force: bool, command: str) -> None:
+    sources = lineage.fingerprints(path, lineage.SOURCES["fit/plant"][0])
     with rf.transaction(path, command=command) as f:
         store_fit.write_fit(f, "plant", fit, replace=force, source="frf/primary, frf/secondary")
+        lineage.stamp(f, "fit/plant", sources)
 
 
 def write_noise(path: Path, stats: Mapping[str, NoiseStats], source: str, *, force: bool, command: str) -> None:
@@ -327,8 +330,10 @@ def analyse(path: Path, p: Protocol, *, force: bool, command: str = "identify") 
                command=f"{command} [frf]")
     fit = fit_plant(path, p)
     noise, noise_group = characterise_noise(path, p)
+    sources = lineage.fingerprints(path, lineage.SOURCES["fit/plant"][0])
     with rf.transaction(path, command=f"{command} [fit, noise]") as f:
         store_fit.write_fit(f, "plant", fit, replace=force, source="frf/primary, frf/secondary")
+        lineage.stamp(f, "fit/plant", sources)
         for ch, s in noise.items():
             store_noise.write_noise(f, ch, s, replace=force, source=noise_group)
     return summary(path)

@@ -24,6 +24,7 @@ from ..plantfile import load_plant_file
 from ..protocol import DesignSpec, Protocol
 from ..store import design as store_design
 from ..store import fit as store_fit
+from ..store import lineage
 from ..store import noise as store_noise
 from ..store import runfile as rf
 
@@ -73,8 +74,10 @@ def write_design(path: Path, design: syn.Design, *, source: str, force: bool, co
     """Write the design record in one transaction (an existing one needs ``force``)."""
     if store_design.has_design(path) and not force:
         raise RunFileError(f"{path}: /{store_design.GROUP} exists; use --force to replace it")
+    sources = lineage.fingerprints(path, lineage.SOURCES[store_design.GROUP][0])
     with rf.transaction(path, command=command) as f:
         store_design.write_design(f, design, source=source, summary=summary(design), replace=force)
+        lineage.stamp(f, store_design.GROUP, sources)
 
 
 def synthesize_run(path: Path, p: Protocol, *, allow_unstable: bool = False, force: bool = False,
@@ -86,31 +89,63 @@ def synthesize_run(path: Path, p: Protocol, *, allow_unstable: bool = False, for
     return design
 
 
+def _looks_like_protocol(source: Path) -> bool:
+    """True when ``source`` parses as TOML with a protocol's tables (``name``, ``[bench]``, ``[identify]``)."""
+    import tomllib
+
+    try:
+        data = tomllib.loads(source.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return False
+    return any(k in data for k in ("bench", "identify", "evaluate")) or ("name" in data and "m_kg" not in data)
+
+
+def plant_protocol_text(source: Path, plant: Plant, R: float, extras: dict[str, Any]) -> str:
+    """The protocol a plant file's run file stores: a simulated bench whose truth is the plant file's
+    plant and noise (so ``evaluate`` runs on it), the file's ``fs_hz`` and ``kalman_q``."""
+    lines = [f"# written by acc-bench synthesize from the plant file {source}",
+             f"name = {('plant-file-' + source.stem)!r}".replace("'", '"'),
+             f'description = "simulated bench with the plant of {source.name}"',
+             "[bench]", 'daq = "sim"', f"m_kg = {plant.m_kg!r}"]
+    if "fs_hz" in extras:
+        lines.append(f"fs_hz = {extras['fs_hz']!r}")
+    lines += ["[sim]", "seed = 1", "io_delay_samples = 1",
+              "[sim.truth]", f"m_kg = {plant.m_kg!r}", f"k_n_per_m = {plant.k_n_per_m!r}",
+              f"c_ns_per_m = {plant.c_ns_per_m!r}", f"ku_n_per_v = {plant.ku_n_per_v!r}",
+              "[sim.sensors]", f"noise_var = {R!r}"]
+    if "noise_mean_m_per_s2" in extras:
+        lines.append(f"noise_mean = {extras['noise_mean_m_per_s2']!r}")
+    if "kalman_q" in extras:
+        lines += ["[design]", f"kalman_q = {extras['kalman_q']!r}"]
+    return "\n".join(lines) + "\n"
+
+
 def synthesize_plant_file(source: Path, *, out: Path | None = None, overrides: Sequence[str] = (),
                           allow_unstable: bool = False, force: bool = False) -> syn.Design:
     """Design on a plant file (e.g. ``data/paper_plant.toml``); with ``out``, create that run file
-    for the design (its /protocol holds the plant file).
+    for the design.
 
     The file's ``fs_hz`` and ``kalman_q`` set ``bench.fs_hz`` and ``design.kalman_q``; the
-    ``[design]`` defaults and ``overrides`` (``--set``, which win) are validated as a protocol
-    without a bench.  A file without ``fs_hz`` needs ``--set bench.fs_hz=...``.
+    ``[design]`` defaults and ``overrides`` (``--set``, which win) are validated as a protocol.
+    A file without ``fs_hz`` needs ``--set bench.fs_hz=...``.  The run file's ``/protocol`` is
+    :func:`plant_protocol_text` (a simulated bench of the plant), so ``evaluate`` runs on it;
+    without ``out`` the design is computed and returned but stored nowhere.
     """
+    if _looks_like_protocol(source):
+        raise ProtocolError(f"{source}: this is a protocol, not a plant file: run `acc-bench identify {source} "
+                            "-o RUN` and then `acc-bench synthesize RUN`")
     plant, R, extras = load_plant_file(source)
     overrides = list(overrides)
-    from_file = [f"design.kalman_q={extras['kalman_q']!r}"] if "kalman_q" in extras else []
-    if "fs_hz" in extras:
-        from_file.append(f"bench.fs_hz={extras['fs_hz']!r}")
-    elif not any(o.partition("=")[0].strip() == "bench.fs_hz" for o in overrides):
+    if "fs_hz" not in extras and not any(o.partition("=")[0].strip() == "bench.fs_hz" for o in overrides):
         raise ProtocolError(f"{source}: no fs_hz: give the controller's sample rate in the plant file "
                             "(fs_hz = ...) or with --set bench.fs_hz=...")
-    base = f'name = "plant-file"\n[bench]\nm_kg = {plant.m_kg!r}\ndaq = "none"\n'
-    proto = P.loads(base, where=str(source), overrides=from_file + overrides)
+    text = plant_protocol_text(source, plant, R, extras)
+    proto = P.loads(text, where=str(source), overrides=overrides)
     design = synthesize(plant, R, fs_hz=proto.bench.fs_hz, cfg=proto.design, allow_unstable=allow_unstable)
     if out is not None:
-        text = source.read_text()
         rf.create(out, protocol_text=text, protocol_sha256=hashlib.sha256(text.encode()).hexdigest(),
                   protocol_path=str(source), protocol_resolved_json=json.dumps(P.to_dict(proto)),
-                  protocol_name=f"plant file {source.name}", backend="none", force=force)
+                  protocol_name=proto.name, overrides=tuple(overrides), backend="none", force=force)
         write_design(out, design, source=str(source), force=force, command=f"synthesize {source}")
     return design
 
