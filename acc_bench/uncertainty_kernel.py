@@ -1,0 +1,165 @@
+"""Compiled inner loops of :mod:`acc_bench.uncertainty`: per draw and line, the closed-loop
+transmissibility, its metrics and histogram; per draw and grid point, the loop gain's margins.
+
+Both stream over the lines (or grid points) and keep nothing per line but the histogram counts,
+so a chunk of draws needs O(draws) memory.  The arithmetic is numpy's (no fast-math); the tests
+hold them to the numpy forms (:func:`acc_bench.uncertainty.batched_margins`,
+:func:`acc_bench.closedloop.closed_loop_response`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def line_metrics(mu, rs, ru, ds, du, z, zd, gsb, K, i_res, b30, b10, h_lo, h_step, T_out, values, hist):  # pragma: no cover - compiled
+    """Transmissibility metrics of N draws x n_cfg configurations on F lines.
+
+    Parameters
+    ----------
+    mu : complex (N, n) discrete poles of each draw's bench.
+    rs, ru : complex (N, n) residues shaker->payload and coil->payload
+        (``G_p(z) = sum_j r_j / (z - mu_j) + d``).
+    ds, du : (N,) direct feed-through shaker->payload and coil->payload.
+    z, zd : complex (F,) ``e^{j omega T}`` and the delay ``z^-d`` on the lines.
+    gsb : complex (F,) shaker->base response with the delay (independent of the draw).
+    K : complex (n_cfg, F, 2) controller responses (zero for passive).
+    i_res : the resonance line; b30, b10 : (F,) bool band masks.
+    T_out : complex (n_cfg, N, F) written when its first axis is n_cfg (pass shape (0, 0, 0) to skip).
+    values : (n_cfg, N, 4) out: T at the resonance line (dB), mean 30-65, mean 10-100, peak 10-100 (dB).
+    h_lo, h_step : first histogram edge and bin width, dB.
+    hist : int64 (n_cfg, F, n_bins) in/out counts of 20 log10 |T| in bins ``h_lo + h_step [k, k + 1)``;
+        values outside (and -inf) land in the end bins, NaN in the last.
+
+    With the base not feeling the coil (``G_u,base = 0``) the loop ``(I - G_u K) y = G_s`` gives
+    ``y_b = G_s,b`` and ``y_p = (G_s,p + G_u,p K_b G_s,b) / (1 - G_u,p K_p)``; ``T = y_p / y_b``.
+    """
+    N, n = mu.shape
+    F = z.shape[0]
+    nc = K.shape[0]
+    nb = hist.shape[2]
+    store = T_out.shape[0] == nc
+    n30 = 0
+    n10 = 0
+    for f in range(F):
+        if b30[f]:
+            n30 += 1
+        if b10[f]:
+            n10 += 1
+    for i in range(N):
+        for c in range(nc):
+            values[c, i, 0] = np.nan
+            values[c, i, 1] = 0.0
+            values[c, i, 2] = 0.0
+            values[c, i, 3] = -np.inf
+        for f in range(F):
+            zf = z[f]
+            gs = ds[i] + 0j
+            gu = du[i] + 0j
+            for j in range(n):
+                # 1 / (z - mu) = conj(z - mu) / |z - mu|^2
+                w = zf - mu[i, j]
+                inv = w.conjugate() * (1.0 / (w.real * w.real + w.imag * w.imag))
+                gs += rs[i, j] * inv
+                gu += ru[i, j] * inv
+            gs *= zd[f]
+            gu *= zd[f]
+            yb = gsb[f]
+            ryb = 1.0 / yb
+            for c in range(nc):
+                kb = K[c, f, 0]
+                kp = K[c, f, 1]
+                # T = y_p / y_b = (G_s,p / y_b + G_u,p K_b) / (1 - G_u,p K_p)
+                T = (gs * ryb + gu * kb) / (1.0 - gu * kp)
+                if store:
+                    T_out[c, i, f] = T
+                a2 = T.real * T.real + T.imag * T.imag
+                tdb = 10.0 * math.log10(a2) if a2 > 0 else -np.inf
+                if f == i_res:
+                    values[c, i, 0] = tdb
+                if b30[f]:
+                    values[c, i, 1] += tdb
+                if b10[f]:
+                    values[c, i, 2] += tdb
+                    if tdb > values[c, i, 3]:
+                        values[c, i, 3] = tdb
+                if tdb != tdb or tdb == np.inf:
+                    k = nb - 1
+                elif tdb == -np.inf:
+                    k = 0
+                else:
+                    k = min(max(int(math.floor((tdb - h_lo) / h_step)), 0), nb - 1)
+                hist[c, f, k] += 1
+        for c in range(nc):
+            values[c, i, 1] = values[c, i, 1] / n30 if n30 else np.nan
+            values[c, i, 2] = values[c, i, 2] / n10 if n10 else np.nan
+            if n10 == 0:
+                values[c, i, 3] = np.nan
+
+
+@njit(cache=True)
+def _sign(x):  # pragma: no cover - compiled
+    return 1.0 if x > 0 else (-1.0 if x < 0 else (0.0 if x == 0 else np.nan))
+
+
+@njit(cache=True)
+def loop_margins(mu, r, d, z, zd, Kz, freq_hz, out):  # pragma: no cover - compiled
+    """Gain (dB), phase (deg), modulus margins of ``L = -K_z(z) z^-d G_u,p(z)`` per draw.
+
+    mu, r : complex (N, n) poles and residues of the coil->payload path; d : (N,) its feed-through;
+    z, zd : complex (G,) grid points and delays; Kz : complex (n_fb, G); out : (n_fb, N, 3).
+    The rules of :func:`acc_bench.synthesis.loop_margins` (interpolated crossovers).
+    """
+    N, n = mu.shape
+    G = z.shape[0]
+    nfb = Kz.shape[0]
+    two_pi = 2.0 * math.pi
+    for i in range(N):
+        for c in range(nfb):
+            gm = np.inf
+            pm = np.inf
+            mm2 = np.inf
+            Lp = 0j
+            ap2 = 0.0
+            for g in range(G):
+                zg = z[g]
+                P = d[i] + 0j
+                for j in range(n):
+                    w = zg - mu[i, j]
+                    P += r[i, j] * w.conjugate() * (1.0 / (w.real * w.real + w.imag * w.imag))
+                L = -Kz[c, g] * zd[g] * P
+                w = 1.0 + L
+                one2 = w.real * w.real + w.imag * w.imag
+                if one2 < mm2:
+                    mm2 = one2
+                a2 = L.real * L.real + L.imag * L.imag
+                if g > 0:
+                    a = Lp.imag
+                    b = L.imag
+                    if _sign(a) != _sign(b) and a != b:
+                        t = a / (a - b)
+                        Lc = Lp + t * (L - Lp)
+                        if Lc.real < 0:
+                            gg = -20.0 * math.log10(abs(Lc))
+                            if abs(gg) < abs(gm):
+                                gm = gg
+                    # sign(|L| - 1) = sign(|L|^2 - 1): the square roots only at a crossover
+                    if _sign(ap2 - 1.0) != _sign(a2 - 1.0):
+                        ma = math.sqrt(ap2) - 1.0
+                        mb = math.sqrt(a2) - 1.0
+                        t = ma / (ma - mb)
+                        q = L / Lp
+                        ph = math.atan2(Lp.imag, Lp.real) + t * math.atan2(q.imag, q.real)
+                        p = math.degrees((ph + two_pi) % two_pi - math.pi)
+                        if abs(p) < abs(pm):
+                            pm = p
+                Lp = L
+                ap2 = a2
+            mm = math.sqrt(mm2)
+            out[c, i, 0] = gm
+            out[c, i, 1] = pm
+            out[c, i, 2] = mm
