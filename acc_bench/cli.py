@@ -10,13 +10,11 @@ human table by default and one JSON object with ``--json``.  Errors are one line
 
 from __future__ import annotations
 
-import json
 import sys
 
 import typer
 
-from . import cli_interchange, cli_stages, cli_tools
-from .cli_options import JsonOpt, ProtocolArg, RunArg, SetOpt, emit
+from . import cli_inspect, cli_interchange, cli_stages, cli_tools
 from .errors import EXIT_STATUS_TABLE, AbortedError, AccBenchError, ExitStatus
 
 app = typer.Typer(
@@ -26,7 +24,10 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # plain click help: no <bool> beside every flag
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
+app.callback()(cli_stages.app_options)
 protocol_app = typer.Typer(help="Protocol files.", no_args_is_help=True)
 app.add_typer(protocol_app, name="protocol")
 
@@ -38,36 +39,8 @@ app.command("target-emulator")(cli_tools.target_emulator)
 app.command("import")(cli_interchange.import_)
 
 
-@protocol_app.command("check")
-def protocol_check(path: ProtocolArg, set_: SetOpt = None, as_json: JsonOpt = False) -> None:
-    """Validate a protocol file without running anything."""
-    from . import protocol as P
-
-    lp = P.load(path, overrides=set_ or ())
-    p = lp.protocol
-    obj = {"ok": True, "file": str(path), "name": p.name, "sha256": lp.sha256,
-           "resolved": json.loads(lp.resolved_json())}
-    emit(obj, as_json, f"{path}: ok ({p.name}, fs = {p.bench.fs_hz:g} Hz, daq = {p.bench.daq})")
-
-
-@app.command()
-def inspect(run: RunArg, as_json: JsonOpt = False) -> None:
-    """Show what a run file holds: provenance, stages, datasets with units, the log."""
-    from .store import runfile as rf
-
-    s = rf.summary(run)
-    a = s["attrs"]
-    lines = [f"{run}  (schema {a.get('schema')} v{a.get('schema_version')}, acc-bench {a.get('acc_bench_version')}, "
-             f"backend {a.get('backend')}, created {a.get('created_utc')})"]
-    for name, info in s["groups"].items():
-        if "status" in info:
-            lines.append(f"  /{name:<40} status={info['status']}")
-        else:
-            lines.append(f"  /{name:<40} {str(tuple(info['shape'])):>14} {info['dtype']:<10} [{info['units']}]")
-    if s["log"]:
-        lines.append("log:")
-        lines.extend(f"  {x}" for x in s["log"])
-    emit(s, as_json, "\n".join(lines))
+protocol_app.command("check")(cli_inspect.protocol_check)
+app.command()(cli_inspect.inspect)
 
 
 def main(argv: list[str] | None = None) -> int:

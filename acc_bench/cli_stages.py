@@ -41,6 +41,31 @@ def _stale_warnings(run: Path, groups: tuple[str, ...]) -> list[str]:
     return out
 
 
+def _version(value: bool) -> None:
+    if value:
+        from . import __version__
+
+        typer.echo(f"acc-bench {__version__}")
+        raise typer.Exit(0)
+
+
+def app_options(
+    version: Annotated[bool, typer.Option("--version", metavar="", is_eager=True, callback=_version,
+                                          help="Print the version and exit.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", metavar="",
+                                        help="Print only errors (and --json output): no tables, progress or warnings.")] = False,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", metavar="", help="Also show progress when piped.")] = False,
+) -> None:
+    """System identification and experiment workbench for active vibration isolation."""
+    from . import cli_options
+
+    if quiet and verbose:
+        from .errors import ProtocolError
+
+        raise ProtocolError("--quiet and --verbose exclude each other")
+    cli_options.VERBOSITY = 0 if quiet else 2 if verbose else 1
+
+
 def _fmt_q(d: dict[str, Any] | None, fmt: str = "{:.6g}") -> str:
     if not d:
         return "-"
