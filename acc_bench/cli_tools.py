@@ -22,7 +22,7 @@ def paper_figures(
     fast: Annotated[bool, typer.Option("--fast", help="Shorter sweeps and fewer robustness points (same outputs).")] = False,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Root seed of every random draw.")] = 1,
     protocol: Annotated[Path, typer.Option("--protocol", exists=True, dir_okay=False,
-                                           help="Protocol for \\[design] and \\[identify].")] = PAPER_PROTOCOL_FILE,
+                                           help="Protocol for [design] and [identify].")] = PAPER_PROTOCOL_FILE,
 ) -> None:
     """The paper's figures and the reproduction table, from the simulated bench."""
     from .stages import paper_figures as pf
@@ -54,7 +54,7 @@ def target_emulator(
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the loss and reorder injection.")] = 0,
     mode: Annotated[Pacing, typer.Option("--mode", help="Pacings offered.")] = Pacing.any,
     protocol: Annotated[Optional[Path], typer.Option("--protocol", exists=True, dir_okay=False,
-                                                     help="Protocol whose \\[sim] table is the emulated bench.")] = None,
+                                                     help="Protocol whose [sim] table is the emulated bench.")] = None,
     set_: Annotated[Optional[list[str]], typer.Option(
         "--set", metavar="NAME=VALUE",
         help="Override: a protocol key with --protocol, else a SimConfig field. Repeatable.")] = None,
