@@ -14,7 +14,7 @@ import sys
 
 import typer
 
-from . import cli_inspect, cli_interchange, cli_stages, cli_tools
+from . import cli_inspect, cli_interchange, cli_robust, cli_stages, cli_tools
 from .errors import EXIT_STATUS_TABLE, AbortedError, AccBenchError, ExitStatus
 
 app = typer.Typer(
@@ -37,6 +37,8 @@ for _command in (cli_stages.identify, cli_stages.frf, cli_stages.fit, cli_stages
 app.command("paper-figures")(cli_tools.paper_figures)
 app.command("target-emulator")(cli_tools.target_emulator)
 app.command("import")(cli_interchange.import_)
+app.command("export")(cli_interchange.export)
+cli_robust.register(app)
 
 
 protocol_app.command("check")(cli_inspect.protocol_check)
@@ -56,9 +58,15 @@ def main(argv: list[str] | None = None) -> int:
     interrupt.reset()
     previous = interrupt.install()
     try:
-        return _run(argv)
+        code = _run(argv)
+    except KeyboardInterrupt as exc:  # in the last instants of _run
+        code = _signalled(str(exc))
     finally:
-        interrupt.restore(previous)
+        if argv is None:  # the process's entry point: the command is over, a late signal is held
+            interrupt.hold()  # (Python's shutdown would restore SIG_DFL and die by it)
+        else:  # called as a library (tests): the caller's handlers back
+            interrupt.restore(previous)
+    return code
 
 
 def _one_line(text: str) -> str:

@@ -16,7 +16,7 @@ import signal
 import threading
 from typing import Any
 
-__all__ = ["Interrupted", "install", "note", "last", "describe", "exit_status", "reset", "restore"]
+__all__ = ["Interrupted", "install", "note", "last", "describe", "exit_status", "reset", "restore", "hold"]
 
 _received: list[int] = []
 
@@ -77,6 +77,15 @@ def install() -> dict[int, Any] | None:
     if threading.current_thread() is not threading.main_thread():
         return None
     return {sig: signal.signal(sig, _raise) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def hold() -> None:
+    """Block SIGINT and SIGTERM for the rest of the process (the entry point calls it once the
+    command has finished and printed its result): a signal in the interpreter's shutdown then
+    neither prints a traceback nor kills the process by the signal after its work is committed;
+    the process exits with the command's status."""
+    if threading.current_thread() is threading.main_thread():
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
 
 
 def restore(previous: dict[int, Any] | None) -> None:

@@ -27,7 +27,7 @@ import typing
 from pathlib import Path
 from typing import Any, Literal, Mapping, Sequence
 
-from . import validate
+from . import protocol_limits, validate
 from .bench import SimConfig, table_keys
 from .constants import DEFAULT_KALMAN_Q
 from .errors import ProtocolError
@@ -64,7 +64,7 @@ class BenchSpec:
 @dataclasses.dataclass(frozen=True)
 class ExcitationSpec:
     kind: Literal["log_sweep", "linear_sweep", "schroeder_multisine", "random_multisine",
-                  "random", "stepped_sine"] = _f("log_sweep")
+                  "random", "stepped_sine", "detection_multisine"] = _f("log_sweep")
     f_start_hz: float = _f(10.0, lo=0.0, lo_open=True, unit="Hz")
     f_stop_hz: float = _f(100.0, lo=0.0, lo_open=True, unit="Hz")
     amplitude_v: float = _f(1.0, lo=0.0, lo_open=True, unit="V",
@@ -79,6 +79,8 @@ class ExcitationSpec:
     settle_s: float = _f(0.5, lo=0.0, unit="s", doc="stepped sine only")
     dwell_s: float = _f(0.5, lo=0.0, lo_open=True, unit="s", doc="stepped sine only")
     n_steps: int = _f(46, lo=2, doc="stepped sine only")
+    n_realisations: int = _f(4, lo=2, hi=1000, doc="detection_multisine only: random-phase realisations, each "
+                             "n_periods periods long (acc_bench.nonlinearity)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -311,12 +313,18 @@ def loads(text: str, *, where: str = "<string>", overrides: Sequence[str] = ()) 
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProtocolError(f"{where}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ProtocolError(f"{where}: arrays or inline tables nested too deeply to read "
+                            f"(at most {protocol_limits.MAX_DEPTH} levels)") from None
+    protocol_limits.check_raw(raw, where)  # dates, deep nesting, integers beyond int64
     raw = apply_overrides(raw, overrides)
+    protocol_limits.check_raw(raw, where)
     sim = raw.pop("sim", None)
     proto = _build(Protocol, raw, "", where)
-    if sim is None:
-        return proto
-    return dataclasses.replace(proto, sim=_build_sim(sim, proto.bench.fs_hz, where))
+    if sim is not None:
+        proto = dataclasses.replace(proto, sim=_build_sim(sim, proto.bench.fs_hz, where))
+    _check_consistency(proto, where)  # also for a run file's stored protocol with --set overrides
+    return proto
 
 
 def _build_sim(table: Any, fs_hz: float, where: str) -> SimConfig:
@@ -364,7 +372,6 @@ def load(path: str | Path, *, overrides: Sequence[str] = ()) -> LoadedProtocol:
     except UnicodeDecodeError:
         raise ProtocolError(f"{path}: not a UTF-8 text file") from None
     proto = loads(text, where=str(path), overrides=overrides)
-    _check_consistency(proto, str(path))
     return LoadedProtocol(proto, text, hashlib.sha256(data).hexdigest(), str(path), tuple(overrides))
 
 
@@ -388,6 +395,7 @@ def _check_consistency(p: Protocol, where: str) -> None:
     for c in p.evaluate.configurations:
         if c not in allowed:
             raise ProtocolError(f"{where}: evaluate.configurations: unknown {c!r} (known: {', '.join(sorted(allowed))})")
+    protocol_limits.check_protocol(p, where)  # physics, the other fields, the memory of every record
 
 
 def to_dict(obj: Any) -> Any:

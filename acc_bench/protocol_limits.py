@@ -1,0 +1,254 @@
+"""The protocol's door: what the per-field ranges cannot say, checked before anything runs.
+
+Two kinds of check, both raising a one-line :class:`~acc_bench.errors.ProtocolError` that names
+the file and the dotted key:
+
+* :func:`check_raw` on the parsed TOML, before it is read into the dataclasses: TOML dates and
+  times (no key takes one), tables and arrays nested deeper than :data:`MAX_DEPTH`, integers
+  outside the signed 64-bit range (HDF5 attributes and numpy seeds are int64);
+* :func:`check_protocol` on the validated :class:`~acc_bench.protocol.Protocol`: each number
+  against physics and against the other fields (the limits are the constants below, with their
+  reasons), and the memory every record needs against :func:`max_record_bytes`.
+
+The memory of a record is ``n_samples x RECORD_CHANNELS x 8 B x WORK_COPIES``: the drive and the
+recording of both outputs and both inputs as float64, times the working copies the acquisition,
+the run-file write and the estimators hold at once (measured: ``benchmarks/fuzz_protocol.py
+--memory``).  The limit is ``ACC_BENCH_MAX_RECORD_GIB`` GiB (default 4).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+from typing import TYPE_CHECKING, Any
+
+from .errors import ProtocolError
+
+if TYPE_CHECKING:
+    from .protocol import ExcitationSpec, Protocol
+
+__all__ = ["check_raw", "check_protocol", "record_samples", "record_bytes", "max_record_bytes"]
+
+#: deepest nesting of tables and arrays (the paper's protocol needs 3: sim.sensors.payload_acc)
+MAX_DEPTH = 8
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
+#: the output range of the real backends (NI analog outputs, the UDP target's DACs): +-10 V;
+#: the simulated bench's is its own ``sim.dac_range_v``
+REAL_DAC_RANGE_V = 10.0
+#: at least this many samples per cycle of an excitation's top frequency (4: the sweep's
+#: instantaneous frequency and the multisine's top line are resolved, not aliased near Nyquist)
+MIN_SAMPLES_PER_CYCLE = 4
+#: the fade-in of every drive (safety.ramp_s) may take at most this fraction of the shortest drive
+RAMP_FRACTION = 0.25
+#: an abort ramps the outputs to zero within this, s (a longer ramp keeps the DAC driven after a Ctrl-C)
+MAX_ABORT_RAMP_S = 1.0
+#: float64 arrays per sample of a record: shaker and coil drives, base and payload accelerations
+RECORD_CHANNELS = 4
+#: copies of a record held at once (drive, padded drive, recording, run-file write, estimator work)
+WORK_COPIES = 4
+#: largest stepped-sine table: the steps are generated and analysed one by one in Python
+MAX_STEPS = 5000
+#: the default record memory limit, GiB (ACC_BENCH_MAX_RECORD_GIB overrides it)
+DEFAULT_MAX_RECORD_GIB = 4.0
+
+
+def _fail(where: str, msg: str) -> ProtocolError:
+    return ProtocolError(f"{where}: {msg}")
+
+
+# ----------------------------------------------------------------------------- raw TOML
+def check_raw(node: Any, where: str, key: str = "", depth: int = 0) -> None:
+    """Dates, deep nesting and out-of-int64 integers anywhere in the parsed TOML ``node``."""
+    name = key or "the top level"
+    if depth > MAX_DEPTH:
+        raise _fail(where, f"{name} is nested {depth} levels deep; tables and arrays may nest at most {MAX_DEPTH}")
+    if isinstance(node, dict):
+        for k, v in node.items():
+            check_raw(v, where, f"{key}.{k}" if key else str(k), depth + 1)
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            check_raw(v, where, f"{key}[{i}]", depth + 1)
+    elif isinstance(node, (_dt.date, _dt.time)):  # datetime is a date
+        raise _fail(where, f"{name} = {node.isoformat()} is a TOML date or time; no protocol key takes one")
+    elif isinstance(node, int) and not isinstance(node, bool) and not INT64_MIN <= node <= INT64_MAX:
+        raise _fail(where, f"{name} = {node} is outside the 64-bit integer range [-2**63, 2**63)")
+
+
+# ----------------------------------------------------------------------------- sizes
+def max_record_bytes() -> float:
+    """The record memory limit, bytes: ``ACC_BENCH_MAX_RECORD_GIB`` GiB (default 4)."""
+    raw = os.environ.get("ACC_BENCH_MAX_RECORD_GIB", "")
+    try:
+        gib = float(raw) if raw else DEFAULT_MAX_RECORD_GIB
+    except ValueError:
+        raise ProtocolError(f"ACC_BENCH_MAX_RECORD_GIB={raw!r} is not a number of GiB") from None
+    if not (math.isfinite(gib) and gib > 0):
+        raise ProtocolError(f"ACC_BENCH_MAX_RECORD_GIB={raw!r} must be a finite number of GiB > 0")
+    return gib * 2**30
+
+
+def excitation_period_s(cfg: ExcitationSpec) -> float | None:
+    """One period of a periodic excitation as the identify stage builds it, s (None: not periodic)."""
+    if cfg.kind in ("log_sweep", "linear_sweep"):
+        if cfg.rate_oct_per_min is not None and cfg.kind == "log_sweep":
+            return 60.0 * math.log2(cfg.f_stop_hz / cfg.f_start_hz) / cfg.rate_oct_per_min
+        return cfg.period_s if cfg.period_s is not None else 4.0
+    if cfg.kind in ("schroeder_multisine", "random_multisine"):
+        return cfg.period_s if cfg.period_s is not None else 1.0
+    return None
+
+
+def excitation_duration_s(cfg: ExcitationSpec) -> float:
+    """The drive's length, s, the played tail period included."""
+    if cfg.kind == "random":
+        return cfg.duration_s if cfg.duration_s is not None else 30.0
+    if cfg.kind == "stepped_sine":
+        return cfg.n_steps * (2 * cfg.fade_s + cfg.settle_s + cfg.dwell_s)
+    period = excitation_period_s(cfg)
+    assert period is not None
+    return period * (cfg.n_periods + 1)
+
+
+def record_samples(duration_s: float, fs_hz: float) -> float:
+    """Samples of a record (a float: a huge one is not built to be counted)."""
+    return duration_s * fs_hz
+
+
+def record_bytes(n_samples: float) -> float:
+    """Memory the acquisition of ``n_samples`` samples needs, bytes (see the module docstring)."""
+    return n_samples * RECORD_CHANNELS * 8 * WORK_COPIES
+
+
+def _gib(n_bytes: float) -> str:
+    g = n_bytes / 2**30
+    return f"{g:.3g} GiB" if g < 1000 else f"{g:.3g} GiB ({g / 1024:.3g} TiB)"
+
+
+def _check_size(where: str, key: str, value: float, duration_s: float, fs: float) -> None:
+    n = record_samples(duration_s, fs)
+    need, limit = record_bytes(n), max_record_bytes()
+    if need > limit:
+        raise _fail(where, f"{key} = {value:g} makes a record of {duration_s:.4g} s = {n:.3g} samples at {fs:g} Hz, "
+                           f"which needs {_gib(need)} ({RECORD_CHANNELS} channels x 8 B x {WORK_COPIES} copies); "
+                           f"the limit is {_gib(limit)} (ACC_BENCH_MAX_RECORD_GIB)")
+
+
+# ----------------------------------------------------------------------------- the protocol
+def _size_key(label: str, cfg: ExcitationSpec) -> tuple[str, float]:
+    if cfg.kind == "random":
+        return f"{label}.duration_s", cfg.duration_s if cfg.duration_s is not None else 30.0
+    if cfg.kind == "stepped_sine":
+        return f"{label}.n_steps", cfg.n_steps
+    if cfg.kind in ("log_sweep", "linear_sweep") and cfg.rate_oct_per_min is not None and cfg.kind == "log_sweep":
+        return f"{label}.rate_oct_per_min", cfg.rate_oct_per_min
+    return f"{label}.n_periods", cfg.n_periods
+
+
+def _check_excitation(where: str, label: str, cfg: ExcitationSpec, p: Protocol, dac_v: float) -> float:
+    """One excitation table; returns its drive's duration, s."""
+    fs, safety = p.bench.fs_hz, p.safety
+    top = fs / MIN_SAMPLES_PER_CYCLE
+    if cfg.f_stop_hz > top:
+        raise _fail(where, f"{label}.f_stop_hz = {cfg.f_stop_hz:g} Hz leaves fewer than {MIN_SAMPLES_PER_CYCLE} samples "
+                           f"a cycle at fs_hz = {fs:g} Hz; keep it <= {top:g} Hz")
+    peak_is_amplitude = cfg.kind in ("log_sweep", "linear_sweep", "stepped_sine")
+    what = "peak" if peak_is_amplitude else "RMS"
+    # any signal's peak is at least its RMS, a sine's RMS is its peak / sqrt(2)
+    peak_lo = cfg.amplitude_v
+    rms_lo = cfg.amplitude_v / math.sqrt(2) if peak_is_amplitude else cfg.amplitude_v
+    vmax = min(safety.volt_max_v, dac_v)
+    if peak_lo > vmax:
+        by = "safety.volt_max_v" if safety.volt_max_v <= dac_v else "the DAC range"
+        raise _fail(where, f"{label}.amplitude_v = {cfg.amplitude_v:g} V ({what}) reaches beyond {by} "
+                           f"({vmax:g} V): the safety layer would refuse the drive")
+    if rms_lo > safety.rms_max_v:
+        raise _fail(where, f"{label}.amplitude_v = {cfg.amplitude_v:g} V ({what}) has an RMS of at least {rms_lo:.3g} V, "
+                           f"beyond safety.rms_max_v = {safety.rms_max_v:g} V")
+    period = excitation_period_s(cfg)
+    if period is not None:
+        key = f"{label}.period_s" if cfg.rate_oct_per_min is None or cfg.kind != "log_sweep" else f"{label}.rate_oct_per_min"
+        if period * cfg.f_start_hz < 1.0:
+            raise _fail(where, f"{key}: a period of {period:.4g} s is shorter than one cycle of f_start_hz = "
+                               f"{cfg.f_start_hz:g} Hz ({1 / cfg.f_start_hz:.4g} s); lengthen it")
+        if cfg.kind in ("log_sweep", "linear_sweep") and not 2 * cfg.fade_s < period:
+            raise _fail(where, f"{label}.fade_s = {cfg.fade_s:g} s: the fade-in and fade-out (2 x fade_s) must be "
+                               f"shorter than the period ({period:.4g} s)")
+    if cfg.kind == "stepped_sine":
+        if cfg.n_steps > MAX_STEPS:
+            raise _fail(where, f"{label}.n_steps = {cfg.n_steps} is more than {MAX_STEPS} steps (each is generated "
+                               "and analysed on its own)")
+        if cfg.dwell_s * cfg.f_start_hz < 1.0:
+            raise _fail(where, f"{label}.dwell_s = {cfg.dwell_s:g} s is shorter than one cycle of f_start_hz = "
+                               f"{cfg.f_start_hz:g} Hz")
+    duration = excitation_duration_s(cfg)
+    key, value = _size_key(label, cfg)
+    _check_size(where, key, value, duration, fs)
+    return duration
+
+
+def _natural_hz(k: float, m: float) -> float:
+    return math.sqrt(k / m) / (2 * math.pi)
+
+
+def check_protocol(p: Protocol, where: str) -> None:
+    """Every cross-field and physical check of a validated protocol (see the module docstring)."""
+    import scipy.signal
+
+    fs, nyq, safety = p.bench.fs_hz, p.bench.fs_hz / 2, p.safety
+    sim = p.sim if p.bench.daq == "sim" else None
+    dac_v = float(sim.dac_range_v) if sim is not None else REAL_DAC_RANGE_V
+    dac_name = "sim.dac_range_v" if sim is not None else f"the real backends' +-{REAL_DAC_RANGE_V:g} V outputs"
+    # the safety limits, with each other and with the DAC
+    if safety.rms_max_v > safety.volt_max_v:
+        raise _fail(where, f"safety.rms_max_v = {safety.rms_max_v:g} V is above safety.volt_max_v = "
+                           f"{safety.volt_max_v:g} V (no signal's RMS exceeds its peak)")
+    if safety.volt_max_v > dac_v:
+        raise _fail(where, f"safety.volt_max_v = {safety.volt_max_v:g} V is beyond the DAC range "
+                           f"+-{dac_v:g} V ({dac_name})")
+    if p.evaluate.u_max_v > dac_v:
+        raise _fail(where, f"evaluate.u_max_v = {p.evaluate.u_max_v:g} V is beyond the DAC range +-{dac_v:g} V ({dac_name})")
+    if safety.abort_ramp_s > MAX_ABORT_RAMP_S:
+        raise _fail(where, f"safety.abort_ramp_s = {safety.abort_ramp_s:g} s: an abort must reach 0 V within "
+                           f"{MAX_ABORT_RAMP_S:g} s")
+    # the simulated truth: its resonance (and the optional higher mode) below Nyquist
+    if p.sim is not None:
+        t = p.sim.truth
+        fn = _natural_hz(t.k_n_per_m, t.m_kg)
+        if not fn < nyq:
+            raise _fail(where, f"sim.truth: f_n = sqrt(k/m)/(2 pi) = {fn:.4g} Hz (k_n_per_m = {t.k_n_per_m:g}, "
+                               f"m_kg = {t.m_kg:g}) is not below the Nyquist frequency {nyq:g} Hz")
+        if p.sim.higher_mode_hz is not None and not p.sim.higher_mode_hz < nyq:
+            raise _fail(where, f"sim.higher_mode.hz = {p.sim.higher_mode_hz:g} Hz is not below the Nyquist "
+                               f"frequency {nyq:g} Hz")
+    # the excitations: amplitudes, periods, fades, sizes
+    durations = {}
+    for label, cfg in (("identify.primary", p.identify.primary), ("identify.secondary", p.identify.secondary),
+                       ("evaluate.sweep", p.evaluate.sweep)):
+        durations[label] = _check_excitation(where, label, cfg, p, dac_v)
+    durations["identify.noise"] = p.identify.noise.duration_s
+    _check_size(where, "identify.noise.duration_s", p.identify.noise.duration_s, p.identify.noise.duration_s, fs)
+    shortest = min(durations, key=durations.__getitem__)
+    if safety.ramp_s > RAMP_FRACTION * durations[shortest]:
+        raise _fail(where, f"safety.ramp_s = {safety.ramp_s:g} s is more than {RAMP_FRACTION:g} of the shortest "
+                           f"drive ({shortest}: {durations[shortest]:.4g} s)")
+    # the estimators
+    frf = p.identify.frf
+    try:
+        scipy.signal.get_window(frf.window, 16)
+    except (ValueError, TypeError):
+        raise _fail(where, f"identify.frf.window = {frf.window!r} is not a scipy.signal.get_window name "
+                           "(e.g. 'hann', 'hamming', 'blackman', 'boxcar', 'flattop')") from None
+    if frf.estimator != "periodic":
+        need = frf.nperseg / fs
+        for label in ("identify.primary", "identify.secondary"):
+            if need > durations[label]:
+                raise _fail(where, f"identify.frf.nperseg = {frf.nperseg} samples ({need:.4g} s) is longer than the "
+                                   f"{label} record ({durations[label]:.4g} s)")
+    configurations = p.evaluate.configurations
+    if not configurations:
+        raise _fail(where, "evaluate.configurations is empty; name at least one of passive, feedforward, "
+                           "model_based, proposed")
+    dup = sorted({c for c in configurations if configurations.count(c) > 1})
+    if dup:
+        raise _fail(where, f"evaluate.configurations names {', '.join(dup)} more than once")
