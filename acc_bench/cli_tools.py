@@ -44,7 +44,13 @@ class Pacing(str, enum.Enum):
 
 
 def target_emulator(
-    port: Annotated[int, typer.Option("--port", min=0, max=65535, help="UDP port to listen on (0: pick a free one).")],
+    port: Annotated[Optional[int], typer.Option("--port", min=0, max=65535,
+                                                help="UDP port to listen on (0: pick a free one).")] = None,
+    key_file: Annotated[Optional[Path], typer.Option("--key-file", dir_okay=False,
+                                                     help="The target's shared key (hex, mode 0600).")] = None,
+    generate_key: Annotated[Optional[Path], typer.Option("--generate-key", dir_okay=False,
+                                                         help="Write a new random 32-byte key to this file "
+                                                              "(mode 0600) and exit.")] = None,
     host: Annotated[str, typer.Option("--host", help="Address to bind (loopback only unless --allow-remote).")] = "127.0.0.1",
     allow_remote: Annotated[bool, typer.Option("--allow-remote", help="Allow a non-loopback --host.")] = False,
     loss: Annotated[float, typer.Option("--loss", min=0.0, max=1.0,
@@ -66,13 +72,24 @@ def target_emulator(
 ) -> None:
     """The emulated real-time target (docs/udp_protocol.md), on loopback, until Ctrl-C."""
     from .daq import emulator
+    from .daq import udp_wire
+    from .errors import ProtocolError
+
+    if generate_key is not None:
+        udp_wire.generate_key_file(generate_key)
+        typer.echo(f"wrote a new 32-byte key to {generate_key} (mode 0600); give it to the target "
+                   f"(--key-file) and the host (bench.daq_options key_file)")
+        return
+    if port is None or key_file is None:
+        raise ProtocolError("target-emulator needs --port and --key-file (create a key with --generate-key FILE)")
+    key = udp_wire.read_key_file(key_file)
 
     config = emulator.sim_config_from(protocol, list(set_ or ()))
     try:
         emulator.serve(host=host, port=port, sim_config=config, loss=loss, reorder=reorder, seed=seed,
                        mode=mode.value, log_path=log, allow_remote=allow_remote,
                        drive_buffer_samples=emulator.DEFAULT_DRIVE_BUFFER_SAMPLES if drive_buffer is None else drive_buffer,
-                       log_samples=emulator.DEFAULT_LOG_SAMPLES if log_samples is None else log_samples)
+                       log_samples=emulator.DEFAULT_LOG_SAMPLES if log_samples is None else log_samples, key=key)
     except OSError as exc:
         from .errors import AccBenchError
 

@@ -23,6 +23,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 from pathlib import Path
@@ -35,6 +36,7 @@ from acc_bench.bench import INPUTS, acquisition_randomness, discrete_model
 from acc_bench.controller import ACCController
 from acc_bench.daq import udp_wire as w
 from acc_bench.daq.emulator import TargetEmulator, read_log, sim_config_from
+from acc_bench.daq.emulator.probe import RawClient as _RawClient
 from acc_bench.daq.safety import SafeBackend, SafetyLimits
 from acc_bench.daq.sim import SimBench
 from acc_bench.daq.udp import UdpBackend, open_backend
@@ -46,6 +48,11 @@ ROOT = Path(__file__).resolve().parents[1]
 FS = 5000.0
 # the paper's sensors (section 5.3) and one sample of I/O delay, as protocols/paper_bench.toml
 SETS = ("seed=4", "io_delay_samples=1", "noise_mean=-0.0056", "noise_var=0.0057", "adc_range=100.0")
+# the shared key of every emulator here (protocol version 2), in a file as the CLI takes it
+KEY = bytes(range(1, 33))
+KEY_FILE = Path(tempfile.mkdtemp(prefix="acc-bench-udp-")) / "target.key"
+KEY_FILE.write_text(KEY.hex() + "\n")
+KEY_FILE.chmod(0o600)
 
 
 # ---------------------------------------------------------------------- the emulator process
@@ -58,6 +65,7 @@ class Emulator:
         return f"udp://127.0.0.1:{self.port}"
 
     def backend(self, **config) -> UdpBackend:
+        config.setdefault("key", KEY)
         return open_backend(f"127.0.0.1:{self.port}", fs_hz=FS, **config)
 
     def stop(self) -> tuple[list[dict], dict[str, np.ndarray]]:
@@ -74,7 +82,8 @@ class Emulator:
 
 def launch(log: Path, extra: tuple[str, ...] = (), sets: tuple[str, ...] = SETS) -> Emulator:
     """Start ``acc-bench target-emulator --port 0`` and read the port it announces."""
-    args = [sys.executable, "-m", "acc_bench.cli", "target-emulator", "--port", "0", "--log", str(log)]
+    args = [sys.executable, "-m", "acc_bench.cli", "target-emulator", "--port", "0", "--log", str(log),
+            "--key-file", str(KEY_FILE)]
     for s in sets:
         args += ["--set", s]
     proc = subprocess.Popen(args + list(extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -328,40 +337,11 @@ def test_large_set_uploads_in_batches(shared_emulator):
 
 
 # ---------------------------------------------------------------------- parameter upload refusals
-class RawClient:
-    """A bare protocol client, to poke the target without the backend's own checks."""
-
-    def __init__(self, port: int) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.connect(("127.0.0.1", port))
-        self.sock.settimeout(0.05)
-        self.seq = 100
-        self.session = 0x5EED
-
-    def send(self, packet) -> int:
-        self.seq += 1
-        self.sock.send(w.encode(dataclasses.replace(packet, seq=self.seq)))
-        return self.seq
-
-    def cmd(self, *, fs_hz: float = FS, watchdog_ms: int = 2000, **fields):
-        # a long watchdog: this client sends no heartbeat between its requests
-        seq = self.send(w.CmdPacket(fs_hz=fs_hz, session_id=self.session, watchdog_ms=watchdog_ms, **fields))
-        return self.until(lambda p: isinstance(p, w.StatusPacket) and p.ack_seq == seq)
-
-    def until(self, done, timeout: float = 2.0) -> list:
-        got, deadline = [], time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            try:
-                p = w.decode(self.sock.recv(2048))
-            except socket.timeout:
-                continue
-            got.append(p)
-            if done(p):
-                return got
-        raise AssertionError(f"no answer; got {[type(p).__name__ for p in got]}")
-
-    def close(self) -> None:
-        self.sock.close()
+def RawClient(port: int) -> _RawClient:
+    """A bare keyed protocol client with an open session (HELLO, CMD, LIMITS), FS as its rate."""
+    raw = _RawClient(port, KEY, fs_hz=FS)
+    raw.open()
+    return raw
 
 
 def test_incomplete_or_corrupt_set_refuses_closed_loop(start_emulator):
@@ -512,10 +492,11 @@ SIGINT_SCRIPT = textwrap.dedent(
     from acc_bench.daq.safety import SafeBackend, SafetyLimits
 
     port, fs = int(sys.argv[1]), 5000.0
+    key = bytes.fromhex(sys.argv[2])
     n = int(4 * fs)
     t = np.arange(n) / fs
     drive = 0.8 * np.sin(2 * np.pi * (10 + 10 * t) * t)
-    backend = SafeBackend(open_backend(f"udp://127.0.0.1:{port}", fs_hz=fs, pacing="realtime"),
+    backend = SafeBackend(open_backend(f"udp://127.0.0.1:{port}", fs_hz=fs, pacing="realtime", key=key),
                           SafetyLimits(ramp_s=0.05, abort_ramp_s=0.01), fs_hz=fs)
     backend.open()
     rec = backend.playrec({"shaker": drive}, progress=lambda done, total: print("progress", done, total, flush=True))
@@ -531,7 +512,7 @@ def test_sigint_during_a_realtime_sweep_ramps_the_target_to_zero(start_emulator,
     emu = start_emulator("--log-samples", "200000")
     script = tmp_path / "sweep.py"
     script.write_text(SIGINT_SCRIPT)
-    proc = subprocess.Popen([sys.executable, str(script), str(emu.port)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, str(script), str(emu.port), KEY.hex()], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, cwd=ROOT)
     lines = []
     try:
@@ -571,7 +552,7 @@ def test_lockstep_requests_are_absolute_and_duplicates_ignored(shared_emulator):
         assert sum(p.n_samples for p in got if isinstance(p, w.TlmPacket)) == 280 and got[-1].sample_index == c0 + 280
         # the same CMD again (same seq): dropped without a reply
         raw.seq -= 1
-        raw.send(w.CmdPacket(fs_hz=FS, session_id=raw.session, watchdog_ms=2000, advance_to=c0 + 280))
+        raw.send(w.CmdPacket(fs_hz=FS, session_id=raw.session, watchdog_ms=1000, advance_to=c0 + 280))
         with pytest.raises(AssertionError, match="no answer"):
             raw.until(lambda p: isinstance(p, w.StatusPacket), timeout=0.2)
         # a re-sent request for the same absolute index cannot advance twice
@@ -592,19 +573,19 @@ def test_lockstep_requests_are_absolute_and_duplicates_ignored(shared_emulator):
 
 
 def test_sample_rate_mismatch_and_missing_target_are_one_line_errors(shared_emulator):
-    wrong = open_backend(f"127.0.0.1:{shared_emulator.port}", fs_hz=10_000.0)
+    wrong = open_backend(f"127.0.0.1:{shared_emulator.port}", fs_hz=10_000.0, key=KEY)
     with pytest.raises(BackendError, match="runs at 5000 Hz, the protocol expects 10000 Hz"):
         wrong.open()
     wrong.close()
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         free = s.getsockname()[1]
-    nobody = open_backend(f"127.0.0.1:{free}", fs_hz=FS, timeout_s=0.3)
+    nobody = open_backend(f"127.0.0.1:{free}", fs_hz=FS, timeout_s=0.3, key=KEY)
     with pytest.raises(BackendError, match="is it running") as info:
         nobody.open()
     assert "\n" not in str(info.value)
     nobody.zero_outputs()  # never raises
     with pytest.raises(ProtocolError, match="loopback only"):
-        TargetEmulator(host="0.0.0.0")
+        TargetEmulator(host="0.0.0.0", key=KEY)
     with pytest.raises(ProtocolError, match="HOST:PORT"):
-        open_backend("localhost")
+        open_backend("localhost", key=KEY)

@@ -1,5 +1,6 @@
-"""Tests of the UDP wire format: round trips, golden hex from docs/udp_protocol.md, sizes,
-corruption, parameter-set chunking and telemetry reassembly."""
+"""Tests of the UDP wire format (version 2): round trips, golden hex from docs/udp_protocol.md,
+sizes, tags, corruption, the replay window, key files, parameter-set chunking and telemetry
+reassembly."""
 
 from __future__ import annotations
 
@@ -13,12 +14,16 @@ import numpy as np
 import pytest
 
 from acc_bench.daq import udp_wire as w
-from acc_bench.errors import DataError
+from acc_bench.errors import DataError, ProtocolError
 
 DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "udp_protocol.md"
 
 # ------------------------------------------------------------------ golden examples (values as in the doc)
 GOLDEN_PARAM_ARRAYS = {"K_lqr": np.array([[0.06, 29.58]]), "td_r": np.float64(10000.0), "td_h0": np.float64(0.0005)}
+#: The doc's example key (bytes 00 01 ... 1f) and nonces; every golden datagram is tagged with KEY.
+KEY = bytes(range(32))
+HOST_NONCE = bytes(range(0x40, 0x50))
+TARGET_NONCE = bytes(range(0x80, 0x90))
 
 
 def golden_packets() -> dict[str, object]:
@@ -35,7 +40,7 @@ def golden_packets() -> dict[str, object]:
         "cmd_lockstep": w.CmdPacket(
             fs_hz=10000.0, mode=w.Mode.CLOSED_LOOP, excitation=w.Excitation.SINE, drive_channel=0,
             session_id=0x1234ABCD, run_id=4, duration_samples=0, fade_samples=500, param_set_id=7,
-            watchdog_ms=250, ramp_ms=20, tlm_block_samples=28, amplitude_v=0.2, f0_hz=35.0, f1_hz=0.0,
+            param_set_crc32=w.crc32(blob), watchdog_ms=250, ramp_ms=20, tlm_block_samples=28, amplitude_v=0.2, f0_hz=35.0, f1_hz=0.0,
             realtime=False, advance_to=20_188, seq=43,
         ),
         "drive": w.DrivePacket(run_id=5, first_index=112, samples=np.array([[0.0, 0.0], [0.25, -0.125], [0.5, 1.0]]), seq=44),
@@ -58,23 +63,27 @@ def golden_packets() -> dict[str, object]:
             drive_contiguous=0, drive_buffer_samples=8192, param_set_crc32=w.crc32(blob), param_set_id=7,
             watchdog_ms=250, tlm_block_samples=28,
             capabilities=w.Capability.LOCKSTEP | w.Capability.REALTIME | w.Capability.CLOSED_LOOP | w.Capability.STREAM | w.Capability.MULTISINE,
-            mode=w.Mode.CLOSED_LOOP, watchdog_state=w.WatchdogState.OK, last_error=0, seq=902,
+            mode=w.Mode.CLOSED_LOOP, watchdog_state=w.WatchdogState.OK, last_error=0, auth_errors=3, replays=1,
+            session_drops=2, max_run_samples=1 << 22, seq=902,
         ),
         "error": w.ErrorPacket(
             sample_index=560, code=w.ErrorCode.NO_PARAM_SET, ref_type=w.PacketType.CMD, ref_seq=17, detail=0,
             message="closed loop refused: no checked parameter set", seq=903,
         ),
+        "hello": w.HelloPacket(session_id=0x1234ABCD, host_nonce=HOST_NONCE, seq=41),
+        "challenge": w.ChallengePacket(session_id=0x1234ABCD, host_nonce=HOST_NONCE, target_nonce=TARGET_NONCE, seq=899),
+        "limits": w.LimitsPacket(volt_max_v=(5.0, 5.0), slew_max_v_per_s=(5000.0, 5000.0), seq=46),
     }
 
 
 def golden_bytes(item: object) -> bytes:
-    return item if isinstance(item, bytes) else w.encode(item)
+    return item if isinstance(item, bytes) else w.encode(item, KEY)
 
 
 def doc_goldens() -> dict[str, bytes]:
     text = DOC.read_text(encoding="utf-8")
     found = re.findall(r"<!-- golden:(\w+) -->\s*```text\n(.*?)```", text, flags=re.DOTALL)
-    return {name: w.parse_hexdump(body) for name, body in found}
+    return {name: w.parse_hexdump(body) for name, body in found if name != "session_key"}
 
 
 def packet_fields(packet: object) -> dict[str, object]:
@@ -98,8 +107,16 @@ def test_golden_encode_matches_doc(name):
 
 @pytest.mark.parametrize("name", sorted(set(golden_packets()) - {"param_set"}))
 def test_golden_decode_from_doc(name):
-    decoded = w.decode(doc_goldens()[name])
+    decoded = w.decode(doc_goldens()[name], KEY)
     assert packet_fields(decoded) == packet_fields(golden_packets()[name])
+
+
+def test_session_key_matches_the_doc():
+    """The doc's session-key example is the one :func:`session_key` derives."""
+    text = DOC.read_text(encoding="utf-8")
+    m = re.search(r"<!-- golden:session_key -->\s*```text\n(.*?)```", text, flags=re.DOTALL)
+    assert m is not None
+    assert w.parse_hexdump(m.group(1)) == w.session_key(KEY, 0x1234ABCD, HOST_NONCE, TARGET_NONCE)
 
 
 def test_golden_param_set_decodes_from_doc():
@@ -130,7 +147,7 @@ def _full_packets(rng: np.random.Generator) -> list[object]:
     return [
         w.CmdPacket(fs_hz=5120.0, mode=w.Mode.RESET_WATCHDOG, excitation=w.Excitation.MULTISINE, drive_channel=1,
                     session_id=2**32 - 1, run_id=2**32 - 1, duration_samples=2**32 - 1, fade_samples=7,
-                    param_set_id=65535, watchdog_ms=65535, ramp_ms=1000, tlm_block_samples=1, amplitude_v=1e-3,
+                    param_set_id=65535, param_set_crc32=2**32 - 1, watchdog_ms=1000, ramp_ms=1000, tlm_block_samples=1, amplitude_v=1e-3,
                     f0_hz=1.25, f1_hz=2.5e3, realtime=True, advance_to=2**64 - 1, seq=2**32 - 1),
         w.DrivePacket(run_id=9, first_index=2**40, samples=rng.normal(size=(w.DRIVE_MAX_SAMPLES, 2)), seq=1),
         chunk,
@@ -144,38 +161,43 @@ def _full_packets(rng: np.random.Generator) -> list[object]:
                        run_id=2, run_start_index=100, run_stop_index=200_100, overrun_count=1, rx_errors=2,
                        drive_contiguous=3000, drive_buffer_samples=4096, param_set_crc32=1, param_set_id=1,
                        watchdog_ms=100, tlm_block_samples=14, capabilities=w.Capability.LOCKSTEP,
-                       mode=w.Mode.PLAYREC, watchdog_state=w.WatchdogState.TRIPPED, last_error=9, seq=10),
+                       mode=w.Mode.PLAYREC, watchdog_state=w.WatchdogState.TRIPPED, last_error=9, auth_errors=2**32 - 1,
+                       replays=5, session_drops=6, max_run_samples=7, seq=10),
         w.ErrorPacket(sample_index=5, code=w.ErrorCode.DRIVE_UNDERRUN, ref_type=w.PacketType.DRIVE, ref_seq=3,
                       detail=-(2**63), message="x" * w.ERROR_MESSAGE_BYTES, seq=11),
+        w.HelloPacket(session_id=2**32 - 1, host_nonce=b"\xff" * 16, seq=12),
+        w.ChallengePacket(session_id=0, host_nonce=b"\x00" * 16, target_nonce=b"\x01" * 16, seq=13),
+        w.LimitsPacket(volt_max_v=(1e-300, 1e300), slew_max_v_per_s=(1.0, 2.5), seq=14),
     ]
 
 
 def test_round_trip_every_type_at_maximum_size():
     packets = _full_packets(np.random.default_rng(1))
-    assert {type(p) for p in packets} == {w.CmdPacket, w.DrivePacket, w.ParamPacket, w.AckPacket, w.TlmPacket, w.StatusPacket, w.ErrorPacket}
+    assert {type(p) for p in packets} == {w.CmdPacket, w.DrivePacket, w.ParamPacket, w.AckPacket, w.TlmPacket, w.StatusPacket,
+                                          w.ErrorPacket, w.HelloPacket, w.ChallengePacket, w.LimitsPacket}
     for packet in packets:
-        data = w.encode(packet)
-        decoded = w.decode(data)
+        data = w.encode(packet, KEY)
+        decoded = w.decode(data, KEY)
         assert type(decoded) is type(packet)
         assert packet_fields(decoded) == packet_fields(packet)
-        assert w.encode(decoded) == data
+        assert w.encode(decoded, KEY) == data
 
 
 def test_round_trip_keeps_float32_samples_bit_for_bit():
     rng = np.random.default_rng(2)
     samples = rng.normal(size=(17, 4)).astype(np.float32)
-    decoded = w.decode(w.encode(w.TlmPacket(first_index=3, samples=samples)))
+    decoded = w.decode(w.encode(w.TlmPacket(first_index=3, samples=samples), KEY), KEY)
     assert decoded.samples.dtype == np.float32
     np.testing.assert_array_equal(decoded.samples, samples)  # exact: float32 travels unchanged
 
 
 def test_every_packet_is_under_508_bytes_and_has_its_fixed_length():
     for packet in _full_packets(np.random.default_rng(3)):
-        data = w.encode(packet)
+        data = w.encode(packet, KEY)
         assert len(data) < w.MAX_DATAGRAM_BYTES
         assert len(data) == w.PACKET_BYTES[w.PacketType(data[5])]
     # a partial block has the same length as a full one (fixed layouts)
-    short = w.encode(w.TlmPacket(first_index=0, samples=np.zeros((1, 4))))
+    short = w.encode(w.TlmPacket(first_index=0, samples=np.zeros((1, 4))), KEY)
     assert len(short) == w.PACKET_BYTES[w.PacketType.TLM]
 
 
@@ -189,79 +211,161 @@ def test_block_size_limits_are_enforced():
 
 
 # ------------------------------------------------------------------ corrupt and malformed datagrams
-def test_any_corrupt_payload_or_header_byte_gives_crc_error():
-    data = w.encode(golden_packets()["tlm"])
-    protected = [i for i in range(len(data) - w.CRC_BYTES) if not (0 <= i < 5 or 12 <= i < 14)]  # magic, version, length
-    for i in protected:
+def test_any_corrupt_header_payload_or_tag_byte_gives_tag_error():
+    data = w.encode(golden_packets()["tlm"], KEY)
+    checked_first = set(range(0, 6)) | {12, 13}  # magic, version, type, payload_len: refused before the tag
+    for i in (k for k in range(len(data)) if k not in checked_first):
         bad = bytearray(data)
         bad[i] ^= 0x01
-        with pytest.raises(w.WireError, match="CRC-32 mismatch") as info:
-            w.decode(bytes(bad))
-        assert info.value.reason == "crc"
+        with pytest.raises(w.WireError, match="tag does not verify") as info:
+            w.decode(bytes(bad), KEY)
+        assert info.value.reason == "tag"
 
 
-def test_corrupt_crc_field_gives_crc_error():
-    bad = bytearray(w.encode(golden_packets()["ack"]))
-    bad[-1] ^= 0x80
-    with pytest.raises(w.WireError, match="CRC-32 mismatch"):
-        w.decode(bytes(bad))
+def test_another_key_gives_tag_error():
+    data = w.encode(golden_packets()["cmd_playrec"], KEY)
+    for key in (bytes(32), KEY[:-1] + b"\x00", KEY + b"x"):
+        with pytest.raises(w.WireError, match="tag does not verify"):
+            w.decode(data, key)
+
+
+def test_tag_is_truncated_hmac_sha256():
+    import hashlib
+    import hmac
+
+    data = w.encode(golden_packets()["ack"], KEY)
+    assert data[-w.TAG_BYTES:] == hmac.new(KEY, data[: -w.TAG_BYTES], hashlib.sha256).digest()[:16]
+    # RFC 4231 test case 2 (HMAC-SHA256 with key "Jefe"), truncated to 128 bits as the protocol sends it
+    assert w.tag(b"Jefe", b"what do ya want for nothing?").hex() == "5bdcc146bf60754e6a042426089575c7"
 
 
 @pytest.mark.parametrize("cut", [1, 4, 100])
 def test_truncated_datagram_gives_length_error(cut):
-    data = w.encode(golden_packets()["tlm"])
+    data = w.encode(golden_packets()["tlm"], KEY)
     with pytest.raises(w.WireError, match="header declares") as info:
-        w.decode(data[:-cut])
+        w.decode(data[:-cut], KEY)
     assert info.value.reason == "length"
 
 
 def test_shorter_than_header_gives_truncated_error():
     with pytest.raises(w.WireError, match="shorter than header") as info:
-        w.decode(b"ACCB\x01")
+        w.decode(b"ACCB\x02", KEY)
     assert info.value.reason == "truncated"
 
 
 def _reseal(body: bytes) -> bytes:
-    return body + struct.pack("<I", w.crc32(body))
+    return w.seal(body, KEY)
 
 
 def test_wrong_magic_version_type_are_data_errors():
-    data = w.encode(golden_packets()["cmd_playrec"])[: -w.CRC_BYTES]
+    data = w.encode(golden_packets()["cmd_playrec"], KEY)[: -w.TAG_BYTES]
     cases = {
         "magic": (b"XCCB" + data[4:], "bad magic"),
-        "version": (data[:4] + bytes([2]) + data[5:], "unsupported protocol version 2"),
+        "version": (data[:4] + bytes([1]) + data[5:], "unsupported protocol version 1"),
         "type": (data[:5] + bytes([99]) + data[6:], "unknown packet type 99"),
     }
     for reason, (body, message) in cases.items():
         with pytest.raises(DataError, match=message) as info:
-            w.decode(_reseal(body))
+            w.decode(_reseal(body), KEY)
         assert info.value.reason == reason
         assert "\n" not in str(info.value)
 
 
 def test_payload_length_of_another_type_is_refused():
-    ack = w.encode(golden_packets()["ack"])[: -w.CRC_BYTES]
+    ack = w.encode(golden_packets()["ack"], KEY)[: -w.TAG_BYTES]
     body = ack[:5] + bytes([w.PacketType.CMD]) + ack[6:]  # an ACK-sized payload labelled CMD
     with pytest.raises(w.WireError, match="CMD payload must be 64 bytes, got 20"):
-        w.decode(_reseal(body))
+        w.decode(_reseal(body), KEY)
 
 
 def test_unknown_enum_value_in_a_valid_datagram_is_refused():
-    body = bytearray(w.encode(golden_packets()["cmd_playrec"])[: -w.CRC_BYTES])
+    body = bytearray(w.encode(golden_packets()["cmd_playrec"], KEY)[: -w.TAG_BYTES])
     body[w.HEADER_BYTES] = 9  # mode
     with pytest.raises(w.WireError, match="unknown mode 9"):
-        w.decode(_reseal(bytes(body)))
+        w.decode(_reseal(bytes(body)), KEY)
 
 
 def test_field_validation_names_the_field():
-    with pytest.raises(w.WireError, match="watchdog_ms must be in \\[20, 65535\\], got 5"):
+    with pytest.raises(w.WireError, match="watchdog_ms must be in \\[10, 1000\\], got 5"):
         w.CmdPacket(fs_hz=1000.0, watchdog_ms=5)
+    with pytest.raises(w.WireError, match="watchdog_ms must be in \\[10, 1000\\], got 65000"):
+        w.CmdPacket(fs_hz=1000.0, watchdog_ms=65000)
     with pytest.raises(w.WireError, match="fs_hz must be finite and > 0"):
         w.CmdPacket(fs_hz=0.0)
     with pytest.raises(w.WireError, match="message must be ASCII"):
         w.ErrorPacket(sample_index=0, code=w.ErrorCode.BUSY, message="µ")
+    with pytest.raises(w.WireError, match="volt_max_v\\[1\\] must be finite"):
+        w.LimitsPacket(volt_max_v=(1.0, math.nan), slew_max_v_per_s=(1.0, 1.0))
+    with pytest.raises(w.WireError, match="host_nonce must be 16 bytes"):
+        w.HelloPacket(session_id=1, host_nonce=b"short")
     with pytest.raises(w.WireError, match="cannot encode"):
-        w.encode("not a packet")
+        w.encode("not a packet", KEY)
+
+
+# ------------------------------------------------------------------ replay window and keys
+def test_replay_window_accepts_each_number_once_within_64():
+    win = w.ReplayWindow()
+    assert win.accept(1000)
+    assert not win.accept(1000)  # a replay
+    assert win.accept(1003) and win.accept(1001) and win.accept(1002)  # reordered: each once
+    assert not win.accept(1001)
+    assert win.accept(1003 + 63)
+    assert not win.accept(1003)  # 63 behind the top, seen
+    assert not win.check(1002)  # now 64 behind the top: outside the window
+    assert win.accept(1004)  # 62 behind: inside, not seen
+    assert not win.accept(1004)
+
+
+def test_replay_window_wraps_at_2_32_and_jumps():
+    win = w.ReplayWindow()
+    assert win.accept(2**32 - 2) and win.accept(2**32 - 1) and win.accept(0) and win.accept(1)
+    assert not win.accept(2**32 - 1) and not win.accept(0)
+    assert win.accept(1 + 10_000)  # a jump ahead clears the bitmap
+    assert not win.accept(1) and win.accept(1 + 9_999)
+    assert not win.accept(1 + 10_000 - 2**31)  # "older" by serial arithmetic
+
+
+def test_replay_window_against_a_set_model():
+    """Against an independent model: accepted iff not seen and within 64 of the newest accepted."""
+    rng = np.random.default_rng(7)
+    win, seen, top = w.ReplayWindow(), set(), None
+    for _ in range(5000):
+        seq = int(rng.integers(0, 400))
+        if top is None or seq > top:
+            expected = True
+        else:
+            expected = seq not in seen and top - seq < 64
+        assert win.accept(seq) == expected, seq
+        if expected:
+            seen.add(seq)
+            top = seq if top is None else max(top, seq)
+
+
+def test_session_key_depends_on_every_input():
+    base = w.session_key(KEY, 1, HOST_NONCE, TARGET_NONCE)
+    assert len(base) == 32
+    others = [w.session_key(bytes(32), 1, HOST_NONCE, TARGET_NONCE), w.session_key(KEY, 2, HOST_NONCE, TARGET_NONCE),
+              w.session_key(KEY, 1, TARGET_NONCE, HOST_NONCE), w.session_key(KEY, 1, HOST_NONCE, bytes(16))]
+    assert len({base, *others}) == 5
+
+
+def test_key_files(tmp_path):
+    path = tmp_path / "k.key"
+    key = w.generate_key_file(path)
+    assert len(key) == 32 and (path.stat().st_mode & 0o777) == 0o600
+    assert w.read_key_file(path) == key
+    with pytest.raises(ProtocolError, match="never overwritten"):
+        w.generate_key_file(path)
+    path.chmod(0o644)
+    with pytest.raises(ProtocolError, match="readable by others"):
+        w.read_key_file(path)
+    short = tmp_path / "short.key"
+    short.write_text("00ff\n")
+    short.chmod(0o600)
+    with pytest.raises(ProtocolError, match="at least 16 bytes"):
+        w.read_key_file(short)
+    with pytest.raises(ProtocolError, match="No such file"):
+        w.read_key_file(tmp_path / "missing.key")
 
 
 def test_seq_newer_wraps():
@@ -317,7 +421,7 @@ def test_param_chunks_in_shuffled_order_assemble():
     assert assembler.loaded and assembler.loaded_set_id == 12
     _assert_same_arrays(assembler.arrays(), arrays)
     # every chunk also survives the wire
-    assert all(w.decode(w.encode(c)).data == c.data for c in chunks)
+    assert all(w.decode(w.encode(c, KEY), KEY).data == c.data for c in chunks)
 
 
 def test_param_missing_chunk_is_reported_then_filled():
@@ -430,7 +534,7 @@ def test_reassembler_finds_every_gap_with_5_percent_loss(reorder):
     reassembler = w.TlmReassembler(start_index=start)
     segments = []
     for b in kept:
-        reassembler.push(w.decode(w.encode(b)))
+        reassembler.push(w.decode(w.encode(b, KEY), KEY))
         if rng.random() < 0.1:
             segments.append(reassembler.pop())
     reassembler.flush(start + truth.shape[0])
@@ -538,3 +642,21 @@ def test_multisine_needs_its_tables():
 def test_hexdump_round_trip():
     data = bytes(range(40))
     assert w.parse_hexdump(w.hexdump(data)) == data
+
+
+# ------------------------------------------------------------------ regenerating the doc's examples
+def regenerate_doc() -> None:
+    """Rewrite every ``<!-- golden:NAME -->`` dump of the doc from :func:`golden_packets` (and the
+    session-key example): ``python tests/test_udp_wire.py``."""
+    text = DOC.read_text(encoding="utf-8")
+    dumps = {name: w.hexdump(golden_bytes(item)) for name, item in golden_packets().items()}
+    dumps["session_key"] = w.hexdump(w.session_key(KEY, 0x1234ABCD, HOST_NONCE, TARGET_NONCE))
+
+    def sub(m: re.Match) -> str:
+        return f"<!-- golden:{m.group(1)} -->\n```text\n{dumps[m.group(1)]}\n```"
+
+    DOC.write_text(re.sub(r"<!-- golden:(\w+) -->\s*```text\n(.*?)```", sub, text, flags=re.DOTALL), encoding="utf-8")
+
+
+if __name__ == "__main__":
+    regenerate_doc()

@@ -30,6 +30,15 @@ the safety layer finds the outputs already at zero.  A target watchdog trip ends
 same way, with a ``"watchdog"`` event (``target watchdog tripped: no CMD for 262 ms ...``); the
 latch is reset (RESET_WATCHDOG) only before the next run, with an ``"info"`` event saying so.
 
+**Authentication** (protocol version 2): the backend needs the target's shared key
+(``key_file`` in ``bench.daq_options``, written by ``acc-bench target-emulator --generate-key``);
+every datagram both ways carries an HMAC-SHA256 tag under a per-session key, and the session's
+output limits (``volt_max_v``, ``slew_max_v_per_s``: the protocol's ``[safety]``) go to the target,
+which enforces them itself.  A run the target ends at a limit, or because another host holding the
+key took it over, is aborted with an ``"abort"`` event saying so; a datagram from a sender without
+the key is ignored by the target, which tells the host (an ``"info"`` event: ``foreign command
+from 10.0.0.5 ignored``).
+
 The socket, the session state, the heartbeat, the handshake and the upload live in
 :class:`~acc_bench.daq.udp_link.TargetLink`; this module runs the acquisitions over it and turns
 the telemetry into :class:`~acc_bench.daq.base.Recording` objects.
@@ -127,6 +136,10 @@ class UdpBackend:
     timeout_s : how long to wait for an answer before declaring the target unreachable.
     observer, mode, td_enabled, u_max_v, kalman_form : controller options used when
         :meth:`load_controller` gets a bare ``Design``.
+    key_file : the target's shared key file (hex or raw bytes, mode 0600); or ``key`` (bytes).
+    volt_max_v, slew_max_v_per_s : the limits the target enforces on its outputs, V and V/s (one
+        number or output -> value; default: ``output_range_v`` and 1e5 V/s); the stages pass the
+        protocol's ``[safety]`` values.
     """
 
     def __init__(
@@ -156,6 +169,10 @@ class UdpBackend:
         td_enabled: bool = True,
         u_max_v: float | None = None,
         kalman_form: str = "steady_state",
+        key_file: str | None = None,
+        key: bytes | None = None,
+        volt_max_v: float | Mapping[str, float] | None = None,
+        slew_max_v_per_s: float | Mapping[str, float] = 1e5,
     ) -> None:
         if pacing not in typing.get_args(Pacing):
             raise ProtocolError(f"pacing must be one of {typing.get_args(Pacing)}, got {pacing!r}")
@@ -180,8 +197,22 @@ class UdpBackend:
             raise ProtocolError(f"io_latency_samples must be an int >= 0 or None (the target's), got {io_latency_samples!r}")
         if not (isinstance(timeout_s, (int, float)) and timeout_s > 0):
             raise ProtocolError(f"timeout_s must be > 0, got {timeout_s!r}")
+        if key is None:
+            if key_file is None:
+                raise ProtocolError("udp backend needs the target's shared key: key_file in bench.daq_options "
+                                    "(create one with: acc-bench target-emulator --generate-key FILE)")
+            key = w.read_key_file(key_file)
+        key = w.check_key(key, "the udp key")
+        out_range = _per_output("output_range_v", output_range_v, OUTPUTS)
+        volt = out_range if volt_max_v is None else _per_output("volt_max_v", volt_max_v, OUTPUTS)
+        slew = _per_output("slew_max_v_per_s", slew_max_v_per_s, OUTPUTS)
+        for name, values in (("volt_max_v", volt), ("slew_max_v_per_s", slew)):
+            if not all(math.isfinite(v) and v > 0 for v in values.values()):
+                raise ProtocolError(f"{name} must be finite and > 0 for every output, got {values}")
+        limits = (tuple(volt[o] for o in OUTPUTS), tuple(slew[o] for o in OUTPUTS))
         self.link = TargetLink(host, port, fs_hz=fs_hz, pacing=pacing, watchdog_ms=watchdog_ms, ramp_ms=ramp_ms,
-                               tlm_block_samples=tlm_block_samples, heartbeat_hz=heartbeat_hz, timeout_s=timeout_s)
+                               tlm_block_samples=tlm_block_samples, heartbeat_hz=heartbeat_hz, timeout_s=timeout_s,
+                               key=key, limits=limits)  # type: ignore[arg-type]
         self.loss_threshold, self.loss_min_samples = float(loss_threshold), int(loss_min_samples)
         self.advance_samples = advance_samples
         self.drive_inflight_samples = drive_inflight_samples
@@ -235,6 +266,7 @@ class UdpBackend:
         self.link.connect()
         try:
             status = self.link.handshake()
+            self.link.send_limits()
             latency = self.io_latency_samples if self.io_latency_samples is not None else self.link.declared_latency(status)
         except BaseException:
             self.link.shutdown()
@@ -461,6 +493,8 @@ class UdpBackend:
         start_fields = {"mode": kind, "run_id": run_id, "duration_samples": n,
                         "excitation": w.Excitation.STREAM if frames is not None else w.Excitation.NONE}
         start_fields.update(fields or {})
+        if start_fields.get("param_set_id"):
+            start_fields["param_set_crc32"] = self.link.uploaded.get(int(start_fields["param_set_id"]), 0)
         if self.link.lockstep:
             start_fields["advance_to"] = status.sample_index
         n_errors = len(self.link.errors)
@@ -524,6 +558,8 @@ class UdpBackend:
                 return {"stop": stop, "status": "complete", "events": []}
             if self.link.trip is not None:
                 return self._after_trip(run_id, stop)
+            if self.link.taken is not None:
+                return self._taken_over(counter)
             if abort_event is not None and abort_event.is_set():
                 return self._abort_lockstep(run_id, counter, f"abort requested by the host; the target ramped the outputs to zero in {self.link.ramp_ms} ms")
             played = counter - run_start
@@ -546,7 +582,7 @@ class UdpBackend:
             s = self.link.wait_status(lambda s, seq=seq, target=target: self.link.answers(seq)(s) and s.sample_index >= target,
                                   what="the lockstep advance's STATUS", stop_on_trip=True)
             if s is None:
-                return self._after_trip(run_id, stop)
+                return self._taken_over(counter) if self.link.trip is None else self._after_trip(run_id, stop)
             counter, confirmed = s.sample_index, s.drive_contiguous
             if s.run_id == run_id and not s.flags & w.TlmFlag.RUN_ACTIVE and s.run_stop_index and s.run_stop_index < stop:
                 reasm.flush(s.run_stop_index)
@@ -556,6 +592,16 @@ class UdpBackend:
             if reason is not None:
                 out = self._abort_lockstep(run_id, counter, reason)
                 return out
+
+    def _taken_over(self, at: int) -> dict:
+        """Another host holding the key took the target over mid-run: what arrived is kept."""
+        reasm = self.link.reasm
+        assert reasm is not None and self.link.taken is not None
+        stop = max(reasm.next_index, at)
+        reasm.flush(stop)
+        reason = (f"{self.link.taken.message}: another host holding the key took the target over "
+                  f"(its ABORT ramps the outputs to zero); this run ended")
+        return {"stop": stop, "status": "aborted", "events": [{"sample": at, "kind": "abort", "detail": reason}]}
 
     def _abort_lockstep(self, run_id: int, counter: int, reason: str) -> dict:
         reasm = self.link.reasm
@@ -593,7 +639,11 @@ class UdpBackend:
                            {"sample": trip.sample_index, "kind": "abort", "detail": reason}]}
 
     def _early_end_events(self, s: w.StatusPacket) -> list[dict]:
-        errs = [e for e in self.link.errors if e.code in (w.ErrorCode.DRIVE_UNDERRUN, w.ErrorCode.WATCHDOG_TRIPPED)]
+        errs = [e for e in self.link.errors if e.code in (w.ErrorCode.DRIVE_UNDERRUN, w.ErrorCode.WATCHDOG_TRIPPED,
+                                                         w.ErrorCode.TARGET_LIMIT)]
+        if errs and errs[-1].code == w.ErrorCode.TARGET_LIMIT:
+            return [{"sample": s.run_stop_index, "kind": "abort",
+                     "detail": f"{errs[-1].message}: the target ended the run and ramped its outputs to zero"}]
         why = f"{errs[-1].code.name}: {errs[-1].message}" if errs else "the target ended the run early"
         return [{"sample": s.run_stop_index, "kind": "abort", "detail": f"run ended by the target ({why})"}]
 
@@ -620,6 +670,8 @@ class UdpBackend:
                 return {"stop": stop, "status": "aborted" if abort_reason else "complete", "events": events}
             if self.link.trip is not None:
                 return self._after_trip(run_id, stop)
+            if self.link.taken is not None:
+                return self._taken_over(reasm.next_index)
             s = self.link.status
             if abort_reason is None:
                 if abort_event is not None and abort_event.is_set():
@@ -697,6 +749,9 @@ class UdpBackend:
                 same = ~valid[:k] | (echo == cmd.astype(np.float32).astype(float))
                 drive[name][:k] = np.where(same, cmd, echo)
         events: list[dict] = []
+        foreign, self.link.foreign = self.link.foreign, []
+        for err in foreign:  # the target ignored a datagram without the key and told us
+            events.append({"sample": int(min(max(err.sample_index, run_start), stop)), "kind": "info", "detail": err.message})
         for gap in reasm.gaps:
             events.append({"sample": gap.start, "kind": "gap",
                            "detail": f"telemetry samples [{gap.start}, {gap.stop}) lost in transfer ({gap.n_samples} samples, stored as NaN)"})
@@ -723,6 +778,7 @@ class UdpBackend:
             "run_id": run_id, "session_id": self.session_id, "received_samples": reasm.received_samples,
             "lost_samples": reasm.lost_samples, "duplicate_blocks": reasm.duplicate_blocks, "late_blocks": reasm.late_blocks,
             "gaps": [[g.start, g.stop] for g in reasm.gaps],
+            "rx_auth_errors": self.link.rx_auth_errors, "rx_replays": self.link.rx_replays,
         }
         if kind == w.Mode.CLOSED_LOOP and self.loaded_set is not None:
             meta["param_set_id"], meta["param_set_crc32"] = self.loaded_set

@@ -5,6 +5,11 @@ session, the sequence numbers, the desired state every CMD carries (sent at once
 and by the heartbeat thread, H1), the receiving thread and what it collected (the latest STATUS,
 ACKs, ERRORs, a watchdog trip, the telemetry of the run in progress), the handshake, the upload
 of parameter sets (H5) and the exit (ABORT three times, H7).  :class:`~acc_bench.daq.udp.UdpBackend` runs acquisitions over it.
+
+Version 2: the session opens with HELLO (tagged with the shared key) and the target's CHALLENGE,
+whose nonce gives the session key every later datagram is tagged with, both ways; received
+datagrams are checked against it and a replay window; the session's output limits go to the
+target in one LIMITS packet before the first run.
 """
 
 from __future__ import annotations
@@ -41,6 +46,8 @@ class TargetLink:
     watchdog_ms, ramp_ms, tlm_block_samples : the target settings every CMD carries.
     heartbeat_hz : CMD rate of the heartbeat thread.
     timeout_s : how long to wait for an answer before declaring the target unreachable.
+    key : the target's shared key (at least 16 bytes).
+    limits : ``(volt_max_v, slew_max_v_per_s)``, each ``(shaker, coil)``: sent in LIMITS once per session.
 
     Attributes
     ----------
@@ -52,10 +59,14 @@ class TargetLink:
     notes : lines for the next recording's ``"info"`` events (a reset watchdog latch).
     suspended : send nothing (test hook: a hung host).
     rx_decode_errors : datagrams that did not decode.
+    rx_auth_errors, rx_replays : datagrams whose tag failed / refused by the replay window.
+    taken : the target's SESSION_TAKEN error (another host holding the key took the target over).
+    foreign : the target's FOREIGN errors not yet reported in a recording.
     """
 
     def __init__(self, host: str, port: int, *, fs_hz: float | None, pacing: Pacing, watchdog_ms: int, ramp_ms: int,
-                 tlm_block_samples: int, heartbeat_hz: float, timeout_s: float) -> None:
+                 tlm_block_samples: int, heartbeat_hz: float, timeout_s: float, key: bytes,
+                 limits: tuple[tuple[float, float], tuple[float, float]]) -> None:
         self.host, self.port = host, int(port)
         self.fs_hz = None if fs_hz is None else float(fs_hz)
         self.pacing = pacing
@@ -78,6 +89,17 @@ class TargetLink:
         self.suspended = False
         self.notes: list[str] = []
         self.rx_decode_errors = 0
+        self.rx_auth_errors = 0
+        self.rx_replays = 0
+        self.key = w.check_key(key, "the udp key")
+        self.limits = limits
+        self.limits_sent = False
+        self.session_key: bytes | None = None
+        self._host_nonce = w.new_nonce()
+        self._rx_window = w.ReplayWindow()
+        self.taken: w.ErrorPacket | None = None
+        self.foreign: list[w.ErrorPacket] = []
+        self.uploaded: dict[int, int] = {}  # set_id -> CRC-32 confirmed by the target
         self._sock: socket.socket | None = None
         self._seq = secrets.randbits(32)
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
@@ -116,9 +138,10 @@ class TargetLink:
             seq = self._next_seq()
             if self.suspended or self._sock is None:
                 return seq
-            data = bytearray(w.encode(packet))  # numbered here: patch seq and the CRC-32 (no re-validation)
-            struct.pack_into("<I", data, 8, seq)
-            struct.pack_into("<I", data, len(data) - w.CRC_BYTES, w.crc32(bytes(data[: -w.CRC_BYTES])))
+            key = self.key if isinstance(packet, w.HelloPacket) else self.session_key
+            if key is None:
+                return seq  # no session yet: nothing but HELLO leaves
+            data = w.encode(dataclasses.replace(packet, seq=seq), key)  # numbered and tagged here
             try:
                 self._sock.send(data)
             except ConnectionRefusedError:
@@ -160,15 +183,58 @@ class TargetLink:
                 if self._stop.is_set():
                     return
                 continue
-            if len(data) > 37 and data[5] == w.PacketType.TLM and not self.collecting:
-                self.tlm_latency = data[37]  # the declared I/O latency; the samples are not needed
-                continue  # telemetry outside a run (real-time targets stream while idle)
-            try:
-                packet = w.decode(data)
-            except w.WireError:
-                self.rx_decode_errors += 1
+            packet = self._authenticate(data)
+            if packet is None:
+                continue
+            if isinstance(packet, w.TlmPacket) and not self.collecting:
+                self.tlm_latency = packet.io_latency_samples  # telemetry outside a run: only the latency
                 continue
             self._queue.put((time.monotonic(), packet))
+
+    def _authenticate(self, data: bytes) -> w.Packet | None:
+        """The packet of an authentic datagram of this session (the CHALLENGE sets the session key),
+        None (counted) for anything else."""
+        try:
+            ptype = w.packet_type(data)
+        except w.WireError:
+            self.rx_decode_errors += 1
+            return None
+        if ptype is w.PacketType.CHALLENGE:
+            try:
+                claim = w.decode_unverified(data)
+            except w.WireError:
+                self.rx_decode_errors += 1
+                return None
+            assert isinstance(claim, w.ChallengePacket)
+            if (claim.session_id, claim.host_nonce) != (self.session_id, self._host_nonce) or self.session_key is not None:
+                self.rx_auth_errors += 1  # not the answer to our HELLO, or a second one
+                return None
+            key = w.session_key(self.key, self.session_id, self._host_nonce, claim.target_nonce)
+            try:
+                packet = w.decode(data, key)
+            except w.WireError:
+                self.rx_auth_errors += 1
+                return None
+            with self.lock:
+                self.session_key = key
+            self._rx_window.accept(packet.seq)
+            return packet
+        key = self.session_key
+        if key is None:
+            self.rx_auth_errors += 1
+            return None
+        try:
+            packet = w.decode(data, key)
+        except w.WireError as exc:
+            if exc.reason == "tag":
+                self.rx_auth_errors += 1
+            else:
+                self.rx_decode_errors += 1
+            return None
+        if not self._rx_window.accept(packet.seq):
+            self.rx_replays += 1
+            return None
+        return packet
 
     def _handle(self, arrival: float, packet: w.Packet) -> None:
         if isinstance(packet, w.TlmPacket):
@@ -187,6 +253,10 @@ class TargetLink:
             self.errors.append(packet)
             if packet.code == w.ErrorCode.WATCHDOG_TRIPPED and self.trip is None:
                 self.trip = packet
+            elif packet.code == w.ErrorCode.SESSION_TAKEN and self.taken is None:
+                self.taken = packet
+            elif packet.code == w.ErrorCode.FOREIGN:
+                self.foreign.append(packet)
 
     def pump(self, timeout: float) -> None:
         """Process received packets, waiting up to ``timeout`` s for the first."""
@@ -215,8 +285,11 @@ class TargetLink:
             s = self.status
             if s is not None and pred(s):
                 return s
-            if stop_on_trip and self.trip is not None:
+            if stop_on_trip and (self.trip is not None or self.taken is not None):
                 return None
+            if self.taken is not None:
+                raise BackendError(f"udp target at {self.address}: {self.taken.message} (another host holding the key); "
+                                   f"this session ended")
             now = time.monotonic()
             if now > deadline:
                 hint = " (the port is closed: is the target running?)" if self.unreachable else ""
@@ -283,13 +356,15 @@ class TargetLink:
                     if ack.set_crc32 != crc:
                         raise BackendError(f"target confirmed parameter set {set_id} with CRC 0x{ack.set_crc32:08x}, uploaded 0x{crc:08x}")
                     status = self.ping()
+                    self.uploaded[set_id] = crc
                     if (status.param_set_id, status.param_set_crc32) != (set_id, crc):
                         raise BackendError(f"target acknowledged parameter set {set_id} but its STATUS names set {status.param_set_id} (CRC 0x{status.param_set_crc32:08x})")
                     return set_id, crc
                 if ack.status == w.AckStatus.REFUSED:
                     why = {w.AckReason.TOO_LARGE: f"{total} bytes is more than the target's parameter memory",
                            w.AckReason.BUSY: "closed loop is running with another set",
-                           w.AckReason.MALFORMED: "CRC right but the content is invalid (not a valid set or controller)"}.get(ack.reason, ack.reason.name)
+                           w.AckReason.MALFORMED: "CRC right but the content is invalid (not a valid set or controller)",
+                           w.AckReason.UNSTABLE: "its closed loop with the target's plant model is unstable (spectral radius >= 1)"}.get(ack.reason, ack.reason.name)
                     raise BackendError(f"target refused parameter set {set_id}: {why}")
                 if ack.status == w.AckStatus.CRC_MISMATCH:
                     crc_retries += 1
@@ -349,6 +424,7 @@ class TargetLink:
         Sets :attr:`fs_hz` to the target's when it was None, and the pacing (:attr:`lockstep`).
         """
         realtime = self.pacing == "realtime"
+        self._open_session()
         self.desired = w.CmdPacket(
             fs_hz=self.fs_hz or 1.0, mode=w.Mode.ABORT, session_id=self.session_id, watchdog_ms=self.watchdog_ms,
             ramp_ms=self.ramp_ms, tlm_block_samples=self.tlm_block_samples, realtime=realtime, advance_to=0,
@@ -367,9 +443,6 @@ class TargetLink:
                 f"udp target at {self.address}: {hint} within {self.timeout_s:g} s; is it running? "
                 f"(acc-bench target-emulator --port {self.port})"
             )
-        for err in self.errors:
-            if err.code == w.ErrorCode.VERSION:
-                raise BackendError(f"udp target at {self.address} speaks protocol version {err.detail}, this host {w.PROTOCOL_VERSION}")
         caps = status.capabilities
         if self.fs_hz is None:
             self.fs_hz = float(status.fs_hz)
@@ -385,6 +458,50 @@ class TargetLink:
         with self.lock:
             self.desired = dataclasses.replace(self.desired, fs_hz=self.fs, realtime=not want_lockstep)
         return self.settle()
+
+    def _open_session(self) -> None:
+        """HELLO (three tries) until the target's CHALLENGE gives the session key."""
+        hello = w.HelloPacket(session_id=self.session_id, host_nonce=self._host_nonce)
+        for _ in range(3):
+            self.send_packet(hello)
+            until = time.monotonic() + self.timeout_s / 3
+            while self.session_key is None and time.monotonic() < until:
+                time.sleep(0.002)
+            if self.session_key is not None:
+                return
+        hint = "the port is closed" if self.unreachable else "no authentic answer"
+        raise BackendError(
+            f"udp target at {self.address}: {hint} to HELLO within {self.timeout_s:g} s; is it running, with the "
+            f"same key (bench.daq_options key_file) and protocol version {w.PROTOCOL_VERSION}? "
+            f"(acc-bench target-emulator --port {self.port} --key-file FILE)"
+        )
+
+    def send_limits(self) -> None:
+        """LIMITS (T9) once per session, re-sent every 100 ms until the target's ACK (set_id 0).
+
+        Raises
+        ------
+        BackendError : the target refused them or never answered.
+        """
+        if self.limits_sent:
+            return
+        volt, slew = self.limits
+        pkt = w.LimitsPacket(volt_max_v=tuple(volt), slew_max_v_per_s=tuple(slew))
+        crc = w.crc32(struct.pack("<dddd", *pkt.volt_max_v, *pkt.slew_max_v_per_s))
+        n_seen = len(self.acks)
+        deadline = time.monotonic() + self.timeout_s
+        while time.monotonic() < deadline:
+            self.send_packet(pkt)
+            until = time.monotonic() + RESEND_S
+            while time.monotonic() < until:
+                self.pump(0.01)
+                for ack in self.acks[n_seen:]:
+                    if ack.set_id == 0 and ack.set_crc32 == crc:
+                        if ack.status != w.AckStatus.OK:
+                            raise BackendError(f"udp target at {self.address} refused the session's limits ({ack.reason.name})")
+                        self.limits_sent = True
+                        return
+        raise BackendError(f"udp target at {self.address} did not confirm the session's limits within {self.timeout_s:g} s")
 
     def declared_latency(self, status: w.StatusPacket) -> int:
         """The I/O latency the target declares in its telemetry (TLM ``io_latency_samples``)."""

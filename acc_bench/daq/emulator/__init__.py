@@ -1,6 +1,6 @@
 """The emulated real-time target: the UDP protocol's target side, on loopback, in its own process.
 
-``acc-bench target-emulator --port P`` (:func:`serve`) serves ``docs/udp_protocol.md`` version 1
+``acc-bench target-emulator --port P --key-file F`` (:func:`serve`) serves ``docs/udp_protocol.md`` version 2
 as a Speedgoat model or a microcontroller would, with the simulated bench behind it:
 
 * **the plant** is :class:`~acc_bench.daq.sim.SimBench`'s model exactly (its ZOH discretisation,
@@ -10,6 +10,10 @@ as a Speedgoat model or a microcontroller would, with the simulated bench behind
 * **closed loop** runs the reference kernel :class:`~acc_bench.controller.ACCController`, built
   from an uploaded, CRC-checked parameter set (the contract is :mod:`acc_bench.daq.udp_wire.controller_set`),
   one ``step`` per sample;
+* **authentication** (:mod:`.session`): a datagram counts only with the tag of the shared key
+  (HELLO) or of the current session's key, from the session's address, inside its replay window;
+* **its own limits** (:mod:`.limits`): the session's volt and slew limits on both outputs, the
+  longest run, the largest advance, and the spectral radius of an uploaded controller's loop;
 * **the target rules** T1-T8: CMD acceptance by session and sequence number, the wall-clock
   watchdog (ramp to zero in ``ramp_ms``, latched until RESET_WATCHDOG), runs with generated or
   streamed (DRIVE) excitation, telemetry in every mode, lockstep (advance on request: the run is
@@ -27,18 +31,23 @@ The emulator binds to loopback only unless ``allow_remote`` is given: it is a te
 network service.
 
 Modules: :mod:`.plant` (the bench, run continuously), :mod:`.state` (drive buffer, run, ramp,
-loaded set), :mod:`.target` (:class:`TargetEmulator`, the rules), :mod:`.log` (the log),
+loaded set), :mod:`.session` (sessions and authentication), :mod:`.limits` (the target's limits), :mod:`.target` (:class:`TargetEmulator`, the rules), :mod:`.log` (the log),
 :mod:`.server` (:func:`serve`, :func:`sim_config_from`).
 """
 
 from .log import EmulatorLog, read_log
 from .plant import EmulatedPlant
 from .server import serve, sim_config_from
-from .target import DEFAULT_DRIVE_BUFFER_SAMPLES, DEFAULT_LOG_SAMPLES, PacingChoice, TargetEmulator
+from .target import (
+    DEFAULT_DRIVE_BUFFER_SAMPLES, DEFAULT_LOG_SAMPLES, DEFAULT_MAX_RUN_SAMPLES, MAX_ADVANCE_SAMPLES, PacingChoice,
+    TargetEmulator,
+)
 
 __all__ = [
     "DEFAULT_DRIVE_BUFFER_SAMPLES",
     "DEFAULT_LOG_SAMPLES",
+    "DEFAULT_MAX_RUN_SAMPLES",
+    "MAX_ADVANCE_SAMPLES",
     "EmulatedPlant",
     "EmulatorLog",
     "PacingChoice",

@@ -187,11 +187,16 @@ class EmulatedPlant:
         return {"readings": readings, "written": written, "overload": over, "saturated": saturated, "lost": lost}
 
     # ------------------------------------------------------------------ closed loop
-    def closed_loop(self, shaker_cmd: np.ndarray, coil_add: np.ndarray, controller: Any) -> dict[str, np.ndarray]:
+    def closed_loop(self, shaker_cmd: np.ndarray, coil_add: np.ndarray, controller: Any, *, limits: Any = None,
+                    previous: tuple[float, float] = (0.0, 0.0)) -> dict[str, np.ndarray]:
         """Run ``controller`` (``step(a_base, a_payload) -> volts``) on the coil for n samples.
 
         ``shaker_cmd`` (n,) is the shaker's commanded value, ``coil_add`` (n,) is added to the
         controller's output before the DAC (an injection point).  Returns as :meth:`open_loop`.
+        With ``limits`` (a :class:`~acc_bench.daq.emulator.limits.LimitCheck`), the first sample
+        whose commanded shaker or coil value is beyond them (volt, or slew from the value written
+        before, ``previous`` at the first sample) is not played: the record ends before it and its
+        key ``"violation"`` is ``(output, "volt" | "slew")``.
         """
         x = self._to_list()
         n = len(shaker_cmd)
@@ -212,6 +217,11 @@ class EmulatedPlant:
         mean0, mean1 = self.sensors[0].noise_mean, self.sensors[1].noise_mean
         step = controller.step
         mul = _mul
+        check = limits is not None
+        if check:
+            (vb_s, vb_c), (sb_s, sb_c) = limits.volt_bound, limits.step_bound
+        prev_s, prev_c = float(previous[0]), float(previous[1])
+        violation = None
         for i in range(n):
             k = self._k + i
             s_cmd = shaker_cmd[i]
@@ -227,6 +237,12 @@ class EmulatedPlant:
                 rp, op = self._sense_one(1, yp, npl[i], k)
                 u = step(rb, rp)
                 c_cmd = u + coil_add[i]
+                if check:
+                    violation = _beyond(s_cmd, c_cmd, prev_s, prev_c, vb_s, vb_c, sb_s, sb_c)
+                    if violation is not None:
+                        pending.appendleft((ua0, ua1))
+                        n = i
+                        break
                 c_w = min(max(c_cmd, -lim), lim)
                 pending.append((s_w, c_w))
             else:
@@ -247,6 +263,11 @@ class EmulatedPlant:
                 rp, op = self._sense_one(1, yp0 + d11 * coil, npl[i], k)
                 u = step(rb, rp)
                 c_cmd = u + coil_add[i]
+                if check:
+                    violation = _beyond(s_cmd, c_cmd, prev_s, prev_c, vb_s, vb_c, sb_s, sb_c)
+                    if violation is not None:
+                        n = i
+                        break
                 c_w = min(max(c_cmd, -lim), lim)
                 ua1 = c_w
             # x[k+1] = A x[k] + B u_act[k]
@@ -259,11 +280,30 @@ class EmulatedPlant:
             over[i, 1] = op
             saturated[i, 0] = abs(s_cmd) > lim
             saturated[i, 1] = abs(c_cmd) > lim
+            prev_s, prev_c = s_w, c_w
         self._x = x
         self._pending = np.array(list(pending), dtype=float).reshape(delay, 2)
         self._k += n
-        return {"readings": readings, "written": written, "overload": over, "saturated": saturated, "lost": lost}
+        out = {"readings": readings[:n], "written": written[:n], "overload": over[:n], "saturated": saturated[:n],
+               "lost": lost[:n]}
+        if violation is not None:
+            out["violation"] = violation
+        return out
 
 
 def _mul(a: float, b: float) -> float:
     return a * b
+
+
+def _beyond(s: float, c: float, ps: float, pc: float, vs: float, vc: float, ss: float, sc: float) -> tuple[int, str] | None:
+    """(output, kind) of the first limit the commanded (shaker ``s``, coil ``c``) breaks, or None
+    (a NaN breaks every limit)."""
+    if not abs(s) <= vs:
+        return 0, "volt"
+    if not abs(c) <= vc:
+        return 1, "volt"
+    if not abs(s - ps) <= ss:
+        return 0, "slew"
+    if not abs(c - pc) <= sc:
+        return 1, "slew"
+    return None

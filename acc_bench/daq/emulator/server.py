@@ -12,7 +12,9 @@ from typing import Any
 from ...bench import INPUTS, SensorConfig, SimConfig
 from ...errors import ProtocolError
 from ...plant import Plant
-from .target import DEFAULT_DRIVE_BUFFER_SAMPLES, DEFAULT_LOG_SAMPLES, PacingChoice, TargetEmulator
+from .target import (
+    DEFAULT_DRIVE_BUFFER_SAMPLES, DEFAULT_LOG_SAMPLES, DEFAULT_MAX_RUN_SAMPLES, PacingChoice, TargetEmulator,
+)
 
 
 def sim_config_from(protocol_path: str | os.PathLike | None = None, overrides: Sequence[str] = ()) -> SimConfig:
@@ -100,13 +102,16 @@ def serve(
     announce: Callable[[str], None] | None = None,
     stop_event: threading.Event | None = None,
     install_signal_handlers: bool = True,
+    key: bytes,
+    max_run_samples: int = DEFAULT_MAX_RUN_SAMPLES,
 ) -> None:
     """Serve the emulated target until SIGINT/SIGTERM (or ``stop_event``): ``acc-bench target-emulator``.
 
     The command's options map onto the keywords: ``--port`` (required there; 0 picks a free
     port) -> ``port``, ``--host`` -> ``host``, ``--allow-remote`` -> ``allow_remote``, ``--loss``,
     ``--reorder``, ``--seed``, ``--mode``, ``--log FILE`` -> ``log_path``, ``--drive-buffer`` ->
-    ``drive_buffer_samples``, ``--log-samples`` -> ``log_samples``; ``--protocol FILE`` and
+    ``drive_buffer_samples``, ``--log-samples`` -> ``log_samples``, ``--key-file F`` -> ``key``
+    (:func:`~acc_bench.daq.udp_wire.read_key_file`), ``--max-run-samples`` -> ``max_run_samples``; ``--protocol FILE`` and
     ``--set NAME=VALUE`` (repeatable) give ``sim_config = sim_config_from(FILE, sets)``.
 
     Parameters
@@ -128,6 +133,8 @@ def serve(
         udp://127.0.0.1:40123 ...``, so a caller that passed port 0 learns the port.
     stop_event : serve until it is set (besides SIGINT/SIGTERM).
     install_signal_handlers : stop on SIGINT/SIGTERM (main thread only).
+    key : the target's shared key (at least 16 bytes).
+    max_run_samples : the longest run the target accepts, samples.
 
     Raises
     ------
@@ -136,14 +143,15 @@ def serve(
     """
     emulator = TargetEmulator(sim_config=sim_config, host=host, port=port, loss=loss, reorder=reorder, seed=seed,
                               mode=mode, log_path=log_path, allow_remote=allow_remote,
-                              drive_buffer_samples=drive_buffer_samples, log_samples=log_samples)
+                              drive_buffer_samples=drive_buffer_samples, log_samples=log_samples, key=key,
+                              max_run_samples=max_run_samples)
     stop = stop_event if stop_event is not None else threading.Event()
     previous: dict[int, Any] = {}
     if install_signal_handlers and threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, lambda signum, frame: stop.set())
     line = (f"acc-bench target emulator listening on udp://{emulator.address[0]}:{emulator.address[1]} "
-            f"(fs {emulator.fs_hz:g} Hz, pacing {mode}, loss {loss:g}, reorder {reorder:g})")
+            f"(fs {emulator.fs_hz:g} Hz, pacing {mode}, loss {loss:g}, reorder {reorder:g}, authenticated)")
     if announce is None:
         print(line, flush=True)
     else:

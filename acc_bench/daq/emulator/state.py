@@ -70,6 +70,7 @@ class Run:
     tables: dict[str, np.ndarray] | None = None
     stop: int = 0  # absolute, one past the last sample; 0 while open-ended
     ending: bool = False
+    limits: Any = None  # the session's LimitCheck in force when the run started
 
 
 @dataclasses.dataclass

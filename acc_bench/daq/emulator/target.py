@@ -1,9 +1,10 @@
-"""The target side of ``docs/udp_protocol.md`` version 1: :class:`TargetEmulator`.
+"""The target side of ``docs/udp_protocol.md`` version 2: :class:`TargetEmulator`.
 
-It keeps the protocol state (session, sequence numbers, watchdog, pacing), answers CMD, DRIVE and
-PARAM datagrams by the target rules T1-T8, produces the samples (runs, ramps, idle) with the
-:class:`~acc_bench.daq.emulator.plant.EmulatedPlant` and sends them as TLM blocks, with the
-injected loss and reordering.
+It keeps the protocol state (sessions, sequence numbers, watchdog, pacing, the session's limits),
+answers HELLO, CMD, LIMITS, DRIVE and PARAM datagrams by the target rules T0-T9, produces the
+samples (runs, ramps, idle) with the :class:`~acc_bench.daq.emulator.plant.EmulatedPlant` and sends
+them as TLM blocks, with the injected loss and reordering.  Only datagrams tagged with the shared
+key (HELLO) or the current session's key count (:mod:`.session`); the rest are counted and dropped.
 """
 
 from __future__ import annotations
@@ -27,7 +28,9 @@ from ...errors import ProtocolError
 from .. import udp_wire as w
 from ..udp_wire import ControllerSetError, controller_from_param_set
 from .log import EmulatorLog
+from .limits import LimitCheck, controller_stability, describe, first_violation
 from .plant import EmulatedPlant
+from .session import Session, Sessions
 from .state import DriveBuffer, LoadedSet, Ramp, Run
 
 PacingChoice = Literal["lockstep", "realtime", "any"]
@@ -36,6 +39,10 @@ DEFAULT_DRIVE_BUFFER_SAMPLES = 8192
 DEFAULT_LOG_SAMPLES = 40_000
 #: Largest lockstep advance the emulator computes in one go (a host asks for at most 1792).
 MAX_ADVANCE_CHUNK = 64 * w.TLM_MAX_SAMPLES
+#: Largest advance one CMD may ask for (T5): a larger ``advance_to`` advances this far only.
+MAX_ADVANCE_SAMPLES = 1 << 16
+#: Longest run the emulator records (its noise draw is held in memory: 16 bytes a sample, 64 MiB).
+DEFAULT_MAX_RUN_SAMPLES = 1 << 22
 _ERROR_RATE_PER_S = 10.0
 
 
@@ -55,6 +62,8 @@ class TargetEmulator:
     drive_buffer_samples : capacity of the drive buffer, frames.
     log_samples : samples kept for the ``.npz`` log.
     param_max_bytes : largest parameter set accepted, bytes.
+    key : the shared key (at least 16 bytes; ``acc-bench target-emulator --key-file``).
+    max_run_samples : longest run accepted (``duration_samples``), samples.
     """
 
     def __init__(
@@ -72,6 +81,8 @@ class TargetEmulator:
         drive_buffer_samples: int = DEFAULT_DRIVE_BUFFER_SAMPLES,
         log_samples: int = DEFAULT_LOG_SAMPLES,
         param_max_bytes: int = 1 << 20,
+        key: bytes,
+        max_run_samples: int = DEFAULT_MAX_RUN_SAMPLES,
     ) -> None:
         for name, p in (("loss", loss), ("reorder", reorder)):
             if not (isinstance(p, (int, float)) and 0.0 <= p < 1.0):
@@ -84,6 +95,10 @@ class TargetEmulator:
             raise ProtocolError(f"the target emulator binds to loopback only, got host {host!r} (pass allow_remote to override)")
         if not (isinstance(drive_buffer_samples, int) and drive_buffer_samples >= w.DRIVE_MAX_SAMPLES):
             raise ProtocolError(f"drive_buffer_samples must be an int >= {w.DRIVE_MAX_SAMPLES}, got {drive_buffer_samples!r}")
+        self.sessions = Sessions(key)
+        if not (isinstance(max_run_samples, int) and 1 <= max_run_samples <= 0xFFFF_FFFF):
+            raise ProtocolError(f"max_run_samples must be an int in 1..2**32-1, got {max_run_samples!r}")
+        self.max_run_samples = max_run_samples
         self.config = sim_config if sim_config is not None else SimConfig()
         self.plant = EmulatedPlant(self.config)
         self.fs_hz = self.plant.fs_hz
@@ -111,9 +126,11 @@ class TargetEmulator:
         self.watchdog_ms = w.DEFAULT_WATCHDOG_MS
         self.ramp_ms = w.DEFAULT_RAMP_MS
         self.tlm_block = w.TLM_MAX_SAMPLES
-        self._session: int | None = None
-        self._last_seq = 0
         self._last_cmd_seq = 0
+        self._inbox: collections.deque[tuple[bytes, Any]] = collections.deque()
+        self._abort_queued = False
+        self._foreign_reported = 0.0
+        self.internal_errors = 0
         self.host_addr: Any = None
         self._run: Run | None = None
         self._ramp: Ramp | None = None
@@ -153,15 +170,20 @@ class TargetEmulator:
         self._seq = (self._seq + 1) & 0xFFFF_FFFF
         return self._seq
 
-    def _send(self, packet: w.Packet, addr: Any = None) -> None:
+    @property
+    def session(self) -> Session | None:
+        """The current session (None before the first confirmed one)."""
+        return self.sessions.current
+
+    def _send(self, packet: w.Packet, addr: Any = None, key: bytes | None = None) -> None:
+        session = self.sessions.current
         addr = addr if addr is not None else self.host_addr
-        if addr is None:
+        key = key if key is not None else (session.key if session is not None else None)
+        if addr is None or key is None:
             return
-        # number the packet when it really leaves (a held-back TLM block gets a later seq):
-        # patch the header's seq into the encoded datagram and recompute its CRC-32
-        data = bytearray(w.encode(packet))
-        struct.pack_into("<I", data, 8, self._next_seq())
-        struct.pack_into("<I", data, len(data) - w.CRC_BYTES, w.crc32(bytes(data[: -w.CRC_BYTES])))
+        # number the packet when it really leaves (a held-back TLM block gets a later seq),
+        # tagged with the session key
+        data = w.encode(dataclasses.replace(packet, seq=self._next_seq()), key)
         try:
             self.sock.sendto(data, addr)
         except OSError:
@@ -194,11 +216,14 @@ class TargetEmulator:
         return w.StatusPacket(
             sample_index=self.counter, fs_hz=self.fs_hz, flags=w.TlmFlag(sticky | self._state_flags()),
             ack_seq=ack_seq, run_id=run_id, run_start_index=start, run_stop_index=stop,
-            overrun_count=self.overrun_count & 0xFFFF_FFFF, rx_errors=self.rx_errors & 0xFFFF_FFFF,
+            overrun_count=self.overrun_count & 0xFFFF_FFFF,
+            rx_errors=(self.rx_errors + self.sessions.rx_errors) & 0xFFFF_FFFF,
             drive_contiguous=self.drive.contiguous, drive_buffer_samples=self.drive.capacity,
             param_set_crc32=loaded.crc32 if loaded else 0, param_set_id=loaded.set_id if loaded else 0,
             watchdog_ms=self.watchdog_ms, tlm_block_samples=self.tlm_block, capabilities=self.capabilities,
             mode=self._mode_now(), watchdog_state=self.wd_state, last_error=self.last_error,
+            auth_errors=self.sessions.auth_errors & 0xFFFF_FFFF, replays=self.sessions.replays & 0xFFFF_FFFF,
+            session_drops=self.sessions.session_drops & 0xFFFF_FFFF, max_run_samples=self.max_run_samples,
         )
 
     def _send_status(self, ack_seq: int | None = None) -> None:
@@ -343,6 +368,7 @@ class TargetEmulator:
             self._end_run_naturally()
             return None
         m = left if not run.n_total else min(left, run.n_total - r)
+        limits = run.limits
         if run.cmd.excitation == w.Excitation.STREAM:
             avail = self.drive.available(m)
             if avail == 0:
@@ -359,15 +385,34 @@ class TargetEmulator:
             zeros = np.zeros(m)
             shaker, second = (gen, zeros) if run.cmd.drive_channel == 0 else (zeros, gen)
         flags = int(w.TlmFlag.RUN_ACTIVE)
+        violation = None
         if run.kind == w.Mode.CLOSED_LOOP:
             flags |= int(w.TlmFlag.CLOSED_LOOP_ACTIVE)
-            rec = self.plant.closed_loop(shaker, second, run.controller)
+            rec = self.plant.closed_loop(shaker, second, run.controller, limits=limits, previous=self._out_last)
+            violation = rec.pop("violation", None)
         else:
-            rec = self.plant.open_loop(np.column_stack([shaker, second]))
+            cmd = np.column_stack([shaker, second])
+            found = first_violation(cmd, self._out_last, limits) if limits is not None else None
+            if found is not None:
+                cmd, violation = cmd[: found[0]], found[1:]
+            rec = self.plant.open_loop(cmd)
         part = self._part(rec, flags, run.run_id, run.kind)
+        if violation is not None:
+            self._limit_stop(*violation)
+            return part
         if run.n_total and self.counter - run.start >= run.n_total:
             self._end_run_naturally()  # at once, so the STATUS after this sample shows the run ended
         return part
+
+    def _limit_stop(self, output: int, kind: str) -> None:
+        """T9: a commanded output beyond the session's limits ends the run (ramp to zero from the
+        last value within them)."""
+        run = self._run
+        assert run is not None
+        message = describe(output, kind)
+        self._error(w.ErrorCode.TARGET_LIMIT, message, detail=output)
+        self.event("target_limit", run_id=run.run_id, output=output, kind=kind, at=self.counter)
+        self._start_ramp(message, in_run=True)
 
     def _end_run_naturally(self) -> None:
         run = self._run
@@ -432,30 +477,67 @@ class TargetEmulator:
 
     # ------------------------------------------------------------------ receiving
     def handle_datagram(self, data: bytes, addr: Any) -> None:
+        """Authenticate one datagram (:class:`~.session.Sessions`) and act on it; never raises
+        (an unexpected exception is logged as ``internal_error`` and counted)."""
         try:
-            packet = w.decode(data)
-        except w.WireError as exc:
-            self.rx_errors += 1
-            code = {"version": w.ErrorCode.VERSION, "type": w.ErrorCode.UNKNOWN_TYPE}.get(exc.reason, w.ErrorCode.BAD_PACKET)
-            detail = w.PROTOCOL_VERSION if code == w.ErrorCode.VERSION else 0
-            self._error(code, str(exc)[: w.ERROR_MESSAGE_BYTES], detail=detail, addr=addr, limited=True)
+            self._handle(bytes(data), addr)
+        except Exception as exc:  # noqa: BLE001 - a network service survives any datagram
+            self.internal_errors += 1
+            self.event("internal_error", error=f"{type(exc).__name__}: {exc}")
+
+    def _handle(self, data: bytes, addr: Any) -> None:
+        verdict = self.sessions.authenticate(data, addr)
+        packet = verdict.packet
+        if packet is None:
+            if verdict.foreign:
+                self._report_foreign(verdict.ptype, addr)
             return
+        if isinstance(packet, w.HelloPacket):
+            session, challenge = self.sessions.open_pending(packet, addr)
+            self._send(challenge, addr, session.key)
+            self.event("hello", session_id=packet.session_id, host=_addr_text(addr))
+            return
+        if verdict.pending:
+            assert verdict.session is not None
+            self._confirm(verdict.session)
         if isinstance(packet, w.CmdPacket):
             self._on_cmd(packet, addr)
         elif isinstance(packet, w.DrivePacket):
             self._on_drive(packet, addr)
         elif isinstance(packet, w.ParamPacket):
             self._on_param(packet, addr)
+        elif isinstance(packet, w.LimitsPacket):
+            self._on_limits(packet, addr)
         else:
             self.rx_errors += 1  # a target -> host packet sent to the target
 
-    def _on_cmd(self, cmd: w.CmdPacket, addr: Any) -> None:
-        # T1: accept a new session, or a newer sequence number of the current one
-        if self._session is not None and cmd.session_id == self._session and not w.seq_newer(cmd.seq, self._last_seq):
+    def _confirm(self, session: Session) -> None:
+        old = self.sessions.confirm(session)
+        if old is not None:
+            # the previous host is told, under its own key, before its key stops counting
+            msg = f"session taken by {_addr_text(session.addr)}"
+            self.last_error = int(w.ErrorCode.SESSION_TAKEN)
+            self._send(w.ErrorPacket(sample_index=self.counter, code=w.ErrorCode.SESSION_TAKEN, message=msg[:w.ERROR_MESSAGE_BYTES]),
+                       old.addr, old.key)
+        self.host_addr = session.addr
+        self.event("session", session_id=session.session_id, host=_addr_text(session.addr),
+                   replaced=None if old is None else _addr_text(old.addr))
+
+    def _report_foreign(self, ptype: w.PacketType | None, addr: Any) -> None:
+        """Tell the session's host, at most once a second, that a datagram from ``addr`` was ignored."""
+        now = time.monotonic()
+        self.event("foreign", host=_addr_text(addr), type=ptype.name if ptype is not None else "datagram")
+        if now - self._foreign_reported < 1.0:
             return
-        if cmd.session_id != self._session:
-            self.event("session", session_id=cmd.session_id, host=f"{addr[0]}:{addr[1]}")
-        self._session, self._last_seq, self._last_cmd_seq = cmd.session_id, cmd.seq, cmd.seq
+        self._foreign_reported = now
+        what = "command" if ptype is w.PacketType.CMD else (ptype.name if ptype is not None else "datagram")
+        self._error(w.ErrorCode.FOREIGN, f"foreign {what} from {addr[0]} ignored", detail=_ipv4_int(addr[0]))
+
+    def _on_cmd(self, cmd: w.CmdPacket, addr: Any) -> None:
+        session = self.sessions.current
+        assert session is not None
+        session.last_cmd_seq = cmd.seq
+        self._last_cmd_seq = cmd.seq
         self.host_addr = addr
         self.last_cmd_time = time.monotonic()
         if not self.armed:
@@ -475,6 +557,22 @@ class TargetEmulator:
         if not self.realtime and cmd.advance_to > self.counter:
             self._advance_to(cmd.advance_to)
         self._send_status(cmd.seq)
+
+    def _on_limits(self, pkt: w.LimitsPacket, addr: Any) -> None:
+        """T9: the session's output limits, uploaded once (the same limits again are answered OK)."""
+        session = self.sessions.current
+        assert session is not None
+        volt = tuple(min(v, self.plant.dac_v) for v in pkt.volt_max_v)
+        limits = (volt, tuple(pkt.slew_max_v_per_s))
+        crc = w.crc32(struct.pack("<dddd", *pkt.volt_max_v, *pkt.slew_max_v_per_s))
+        status, reason = w.AckStatus.OK, w.AckReason.NONE
+        if session.limits is None:
+            session.limits, session.limits_crc = limits, crc  # type: ignore[assignment]
+            self.event("limits", volt_max_v=list(volt), slew_max_v_per_s=list(pkt.slew_max_v_per_s))
+        elif crc != session.limits_crc:
+            status, reason = w.AckStatus.REFUSED, w.AckReason.LOCKED
+            self.event("limits_refused", reason="the session already holds other limits")
+        self._send(w.AckPacket(set_id=0, status=status, reason=reason, total_bytes=32, set_crc32=crc), addr)
 
     def _apply_pacing(self, cmd: w.CmdPacket) -> None:
         if cmd.realtime == self.realtime:
@@ -510,15 +608,18 @@ class TargetEmulator:
             return
         controller = None
         tables = None
-        if self._loaded is not None and cmd.param_set_id == self._loaded.set_id:
+        if self._loaded is not None and (cmd.param_set_id, cmd.param_set_crc32) == (self._loaded.set_id, self._loaded.crc32):
             tables = self._loaded.arrays
         if mode == w.Mode.CLOSED_LOOP:
             assert self._loaded is not None
             controller = self._loaded.controller
             controller.reset()
         acq = self.plant.begin_acquisition(cmd.duration_samples)
+        session = self.sessions.current
+        assert session is not None and session.limits is not None
+        limits = LimitCheck(volt_max_v=session.limits[0], slew_max_v_per_s=session.limits[1], fs_hz=self.fs_hz)
         run = Run(run_id=cmd.run_id, kind=mode, cmd=cmd, start=self.counter, n_total=cmd.duration_samples,
-                   acq=acq, controller=controller, tables=tables)
+                   acq=acq, controller=controller, tables=tables, limits=limits)
         run.stop = run.start + run.n_total if run.n_total else 0
         if cmd.excitation == w.Excitation.STREAM and self.drive.run_id != cmd.run_id:
             self.drive.reset(cmd.run_id)  # nothing pre-buffered: the first sample underruns
@@ -530,14 +631,22 @@ class TargetEmulator:
     def _refuse_run(self, cmd: w.CmdPacket) -> tuple[w.ErrorCode, str, int] | None:
         if self._run is not None or self._ramp is not None:
             return w.ErrorCode.BUSY, "a run is active", 0
+        session = self.sessions.current
+        if session is None or session.limits is None:
+            return w.ErrorCode.NO_LIMITS, "run refused: no LIMITS in this session", 0
+        if cmd.duration_samples > self.max_run_samples:
+            return (w.ErrorCode.TOO_LONG, f"run of {cmd.duration_samples} samples: max {self.max_run_samples}",
+                    self.max_run_samples)
         if abs(cmd.fs_hz - self.fs_hz) > 1e-9 * self.fs_hz:
             return w.ErrorCode.FS_MISMATCH, f"target runs at {self.fs_hz:g} Hz", int(round(self.fs_hz * 1000))
         loaded = self._loaded
         needs_set = cmd.mode == w.Mode.CLOSED_LOOP or cmd.excitation == w.Excitation.MULTISINE
         if needs_set:
             loaded_id = loaded.set_id if loaded else 0
-            if loaded is None or cmd.param_set_id != loaded.set_id:
-                return w.ErrorCode.NO_PARAM_SET, f"{'closed loop' if cmd.mode == w.Mode.CLOSED_LOOP else 'multisine'} refused: no checked parameter set {cmd.param_set_id}", loaded_id
+            if loaded is None or (cmd.param_set_id, cmd.param_set_crc32) != (loaded.set_id, loaded.crc32):
+                what = "closed loop" if cmd.mode == w.Mode.CLOSED_LOOP else "multisine"
+                return (w.ErrorCode.NO_PARAM_SET,
+                        f"{what} refused: no set {cmd.param_set_id} CRC 0x{cmd.param_set_crc32:08x}", loaded_id)
             if cmd.mode == w.Mode.CLOSED_LOOP and loaded.controller is None:
                 return w.ErrorCode.NO_PARAM_SET, f"closed loop refused: set {loaded.set_id} holds no controller", loaded_id
         if cmd.mode == w.Mode.PLAYREC and cmd.duration_samples == 0:
@@ -546,7 +655,7 @@ class TargetEmulator:
             return None
         if cmd.excitation == w.Excitation.LOG_SWEEP and cmd.duration_samples == 0:
             return w.ErrorCode.BAD_EXCITATION, "a log sweep needs duration_samples > 0", 0
-        tables = loaded.arrays if (loaded is not None and cmd.param_set_id == loaded.set_id) else None
+        tables = loaded.arrays if (loaded is not None and (cmd.param_set_id, cmd.param_set_crc32) == (loaded.set_id, loaded.crc32)) else None
         probe = cmd if cmd.duration_samples else dataclasses.replace(cmd, duration_samples=0xFFFF_FFFF)
         try:
             w.excitation_samples(probe, start=0, stop=1, tables=tables)
@@ -555,15 +664,41 @@ class TargetEmulator:
         peak = cmd.amplitude_v
         if cmd.excitation == w.Excitation.MULTISINE and tables is not None:
             peak *= float(np.sum(np.abs(np.asarray(tables["ms_amp"], dtype=float))))
-        if peak > self.plant.dac_v:
-            return w.ErrorCode.BAD_EXCITATION, f"peak {peak:.3g} V beyond the output limit {self.plant.dac_v:g} V", 0
+        channel = cmd.drive_channel
+        bound = LimitCheck(session.limits[0], session.limits[1], self.fs_hz).volt_bound[channel]
+        if not peak <= bound:
+            return (w.ErrorCode.BAD_EXCITATION, f"{describe(channel, 'volt')}: peak {peak:.3g} V > {session.limits[0][channel]:g} V",
+                    channel)
         return None
 
     def _advance_to(self, target: int) -> None:
-        """Lockstep: compute samples up to ``target`` (exclusive), send their telemetry (T5)."""
+        """Lockstep: compute samples up to ``target`` (exclusive, at most MAX_ADVANCE_SAMPLES
+        ahead), send their telemetry (T5).  Between blocks the socket is polled: an authentic
+        ABORT ends the advance there (it is then handled as any CMD)."""
+        target = min(target, self.counter + MAX_ADVANCE_SAMPLES)
         while self.counter < target:
-            self._produce(min(MAX_ADVANCE_CHUNK, target - self.counter))
+            self._produce(min(self.tlm_block * 4, target - self.counter))
+            if self._abort_waiting():
+                self.event("advance_interrupted", at=self.counter, requested=target)
+                break
         self._emit_tlm(final=True)
+
+    def _abort_waiting(self) -> bool:
+        """Receive what has arrived (kept for later, in order); True if it holds an authentic ABORT."""
+        found = False
+        for _ in range(64):
+            try:
+                data, addr = self.sock.recvfrom(2048)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            self._inbox.append((data, addr))
+            verdict = self.sessions.authenticate(data, addr, dry_run=True)
+            if isinstance(verdict.packet, w.CmdPacket) and verdict.packet.mode == w.Mode.ABORT:
+                found = True
+        self._abort_queued = self._abort_queued or found
+        return self._abort_queued
 
     def _on_drive(self, pkt: w.DrivePacket, addr: Any) -> None:
         run = self._run
@@ -594,7 +729,8 @@ class TargetEmulator:
                     problem = self._load(ack.set_id, ack.set_crc32, self.assembler.arrays())
                 if problem is not None:
                     self._rejected[key] = problem
-                    ack = dataclasses.replace(ack, status=w.AckStatus.REFUSED, reason=w.AckReason.MALFORMED)
+                    reason = w.AckReason.UNSTABLE if problem.startswith("unstable:") else w.AckReason.MALFORMED
+                    ack = dataclasses.replace(ack, status=w.AckStatus.REFUSED, reason=reason)
         self._send(ack, addr)
         if ack.status != w.AckStatus.INCOMPLETE or ack.chunks_received == 1:
             self.event("param_ack", set_id=ack.set_id, status=ack.status.name, reason=ack.reason.name,
@@ -609,6 +745,13 @@ class TargetEmulator:
             except ControllerSetError as exc:
                 self.event("param_refused", set_id=set_id, reason=str(exc))
                 return str(exc)
+            except Exception as exc:  # noqa: BLE001 - valid CRC, nonsense content: refused, never a crash
+                self.event("param_refused", set_id=set_id, reason=f"{type(exc).__name__}: {exc}")
+                return f"not a controller: {type(exc).__name__}"
+            rho, problem = controller_stability(self.config, controller)
+            if problem is not None:
+                self.event("param_refused", set_id=set_id, reason=problem, spectral_radius=rho)
+                return "unstable:" + problem
         self._loaded = LoadedSet(set_id=set_id, crc32=crc, arrays=arrays, controller=controller)
         self.event("param_loaded", set_id=set_id, crc32=f"0x{crc:08x}", controller=controller is not None,
                    entries=len(arrays))
@@ -659,7 +802,8 @@ class TargetEmulator:
         late = max(0, due - tolerance - self.counter)
         if late:
             self.overrun_count += late
-        while self.counter < due:
+        if self.counter < due:
+            # at most one chunk per call: the serve loop polls the socket in between
             self._produce(min(MAX_ADVANCE_CHUNK, due - self.counter))
         if self._held is not None and now - self._held[1] > 0.02:
             self._flush_held()
@@ -679,6 +823,9 @@ class TargetEmulator:
     def serve_forever(self, stop_event: threading.Event | None = None) -> None:
         """Run until ``stop_event`` is set (or forever)."""
         while stop_event is None or not stop_event.is_set():
+            while self._inbox:
+                self._abort_queued = False
+                self.handle_datagram(*self._inbox.popleft())
             try:
                 ready, _, _ = select.select([self.sock], [], [], self._timeout())
             except InterruptedError:
@@ -704,6 +851,21 @@ class TargetEmulator:
         finally:
             self.log.close()
             self.sock.close()
+
+
+def _addr_text(addr: Any) -> str:
+    return f"{addr[0]}:{addr[1]}" if isinstance(addr, tuple) and len(addr) >= 2 else str(addr)
+
+
+def _ipv4_int(host: str) -> int:
+    """An IPv4 address as the integer ERROR FOREIGN carries in ``detail`` (0 for anything else)."""
+    try:
+        import ipaddress
+
+        ip = ipaddress.ip_address(host)
+        return int(ip) if ip.version == 4 else 0
+    except ValueError:
+        return 0
 
 
 def _is_loopback(host: str) -> bool:

@@ -1,4 +1,4 @@
-"""The seven packet types as frozen, validated dataclasses (``docs/udp_protocol.md``, section 4)."""
+"""The ten packet types as frozen, validated dataclasses (``docs/udp_protocol.md``, section 4)."""
 
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ from .spec import (
     DRIVE_MAX_SAMPLES,
     ERROR_MESSAGE_BYTES,
     ErrorCode,
+    NONCE_BYTES,
     Excitation,
     Mode,
     NO_MISSING_CHUNK,
@@ -110,6 +111,7 @@ class CmdPacket:
     duration_samples : run length in samples (0 with CLOSED_LOOP: until the host ends it).
     fade_samples : raised-cosine fade-in and fade-out length of a generated excitation, samples.
     param_set_id : parameter set the run needs (closed loop, multisine); 0 = none.
+    param_set_crc32 : CRC-32 of that set (the target refuses a run whose set it holds with another CRC).
     watchdog_ms : target watchdog timeout T_wd, ms.
     ramp_ms : time of the linear ramp to zero on ABORT, watchdog trip or drive underrun, ms.
     tlm_block_samples : samples per TLM block, 1..TLM_MAX_SAMPLES.
@@ -128,6 +130,7 @@ class CmdPacket:
     duration_samples: int = 0
     fade_samples: int = 0
     param_set_id: int = 0
+    param_set_crc32: int = 0
     watchdog_ms: int = DEFAULT_WATCHDOG_MS
     ramp_ms: int = DEFAULT_RAMP_MS
     tlm_block_samples: int = TLM_MAX_SAMPLES
@@ -142,7 +145,7 @@ class CmdPacket:
         _set(self, "mode", _enum("mode", Mode, self.mode))
         _set(self, "excitation", _enum("excitation", Excitation, self.excitation))
         _set(self, "drive_channel", _uint("drive_channel", self.drive_channel, 1))
-        for name in ("session_id", "run_id", "duration_samples", "fade_samples", "seq"):
+        for name in ("session_id", "run_id", "duration_samples", "fade_samples", "param_set_crc32", "seq"):
             _set(self, name, _uint(name, getattr(self, name), _U32))
         _set(self, "param_set_id", _uint("param_set_id", self.param_set_id, _U16))
         _set(self, "watchdog_ms", _uint("watchdog_ms", self.watchdog_ms, WATCHDOG_MS_RANGE[1], minimum=WATCHDOG_MS_RANGE[0]))
@@ -305,7 +308,10 @@ class StatusPacket:
 
     ``sample_index`` (header) is the target's sample counter: the index of the next sample.
     ``run_stop_index`` is exclusive; ``drive_contiguous`` is the number of run-relative drive
-    frames buffered without a hole from frame 0.
+    frames buffered without a hole from frame 0.  The drop counters (version 2): ``auth_errors``
+    datagrams whose tag failed, ``replays`` authentic datagrams refused by the replay window,
+    ``session_drops`` PARAM, DRIVE and LIMITS outside the current session (no session, another
+    address, another session's tag); ``max_run_samples`` the longest run the target records.
     """
 
     sample_index: int
@@ -327,6 +333,10 @@ class StatusPacket:
     mode: Mode = Mode.IDLE
     watchdog_state: WatchdogState = WatchdogState.OK
     last_error: int = 0
+    auth_errors: int = 0
+    replays: int = 0
+    session_drops: int = 0
+    max_run_samples: int = 0
     seq: int = 0
 
     def __post_init__(self) -> None:
@@ -335,7 +345,8 @@ class StatusPacket:
         _set(self, "fs_hz", _real("fs_hz", self.fs_hz, positive=True))
         _set(self, "flags", TlmFlag(_uint("flags", int(self.flags), _U16) & _TLM_FLAG_MASK))
         for name in ("ack_seq", "run_id", "overrun_count", "rx_errors", "drive_contiguous",
-                     "drive_buffer_samples", "param_set_crc32", "seq"):
+                     "drive_buffer_samples", "param_set_crc32", "auth_errors", "replays", "session_drops",
+                     "max_run_samples", "seq"):
             _set(self, name, _uint(name, getattr(self, name), _U32))
         for name in ("param_set_id", "watchdog_ms", "tlm_block_samples", "last_error"):
             _set(self, name, _uint(name, getattr(self, name), _U16))
@@ -373,4 +384,75 @@ class ErrorPacket:
             raise WireError(f"message must be at most {ERROR_MESSAGE_BYTES} ASCII bytes without NUL, got {len(raw)}")
 
 
-Packet = CmdPacket | DrivePacket | ParamPacket | AckPacket | TlmPacket | StatusPacket | ErrorPacket
+def _nonce(name: str, value: object) -> bytes:
+    if not isinstance(value, (bytes, bytearray)) or len(value) != NONCE_BYTES:
+        raise WireError(f"{name} must be {NONCE_BYTES} bytes")
+    return bytes(value)
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class HelloPacket:
+    """Host -> target: open a session (tagged with the shared key).
+
+    Parameters
+    ----------
+    session_id : the host's random session id (every CMD of the session carries it).
+    host_nonce : 16 random bytes; with the target's nonce they make the session key.
+    """
+
+    session_id: int
+    host_nonce: bytes
+    seq: int = 0
+
+    def __post_init__(self) -> None:
+        _set(self, "session_id", _uint("session_id", self.session_id, _U32))
+        _set(self, "host_nonce", _nonce("host_nonce", self.host_nonce))
+        _set(self, "seq", _uint("seq", self.seq, _U32))
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class ChallengePacket:
+    """Target -> host answer to HELLO, tagged with the new session key.
+
+    The session becomes the target's current one with the first CMD tagged with that key from
+    the HELLO's address (until then the previous session stays).
+    """
+
+    session_id: int
+    host_nonce: bytes
+    target_nonce: bytes
+    seq: int = 0
+
+    def __post_init__(self) -> None:
+        _set(self, "session_id", _uint("session_id", self.session_id, _U32))
+        _set(self, "host_nonce", _nonce("host_nonce", self.host_nonce))
+        _set(self, "target_nonce", _nonce("target_nonce", self.target_nonce))
+        _set(self, "seq", _uint("seq", self.seq, _U32))
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class LimitsPacket:
+    """Host -> target: the output limits the target enforces for the session (answered by an
+    ACK with ``set_id`` 0 and ``set_crc32`` the CRC-32 of the payload).
+
+    Parameters
+    ----------
+    volt_max_v : largest absolute value of (shaker, coil), V.
+    slew_max_v_per_s : largest ``|v[k+1] - v[k]| fs`` of (shaker, coil), V/s.
+    """
+
+    volt_max_v: tuple[float, float]
+    slew_max_v_per_s: tuple[float, float]
+    seq: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("volt_max_v", "slew_max_v_per_s"):
+            value = getattr(self, name)
+            if not isinstance(value, (tuple, list)) or len(value) != 2:
+                raise WireError(f"{name} must be (shaker, coil), got {value!r}")
+            _set(self, name, (_real(f"{name}[0]", value[0], positive=True), _real(f"{name}[1]", value[1], positive=True)))
+        _set(self, "seq", _uint("seq", self.seq, _U32))
+
+
+Packet = (CmdPacket | DrivePacket | ParamPacket | AckPacket | TlmPacket | StatusPacket | ErrorPacket | HelloPacket
+          | ChallengePacket | LimitsPacket)

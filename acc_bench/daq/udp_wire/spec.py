@@ -1,4 +1,7 @@
-"""The protocol's constants, enums and error type, the CRC and sequence-number arithmetic."""
+"""The protocol's constants, enums and error type, the CRC and sequence-number arithmetic.
+
+Version 2 ends every datagram with a 16-byte HMAC-SHA256 tag (:mod:`.auth`) instead of the CRC-32
+of version 1; the CRC-32 stays for parameter sets and the LIMITS fingerprint."""
 
 from __future__ import annotations
 
@@ -12,13 +15,18 @@ from ...errors import DataError
 
 # ---------------------------------------------------------------------------------- constants
 MAGIC = b"ACCB"
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 MAX_DATAGRAM_BYTES = 508  # every packet is strictly shorter (IPv4 576 - 60 IP - 8 UDP)
 
 HEADER_FORMAT = "<4sBBHIHHQ"  # magic, version, type, flags, seq, payload_len, reserved, sample_index
 HEADER_BYTES = struct.calcsize(HEADER_FORMAT)  # 24
-CRC_BYTES = 4
-OVERHEAD_BYTES = HEADER_BYTES + CRC_BYTES  # 28
+CRC_BYTES = 4  # the CRC-32 of parameter sets (and of version 1 datagrams)
+TAG_BYTES = 16  # HMAC-SHA256 truncated to its first 16 bytes (128 bits), the datagram trailer
+OVERHEAD_BYTES = HEADER_BYTES + TAG_BYTES  # 40
+NONCE_BYTES = 16
+KEY_MIN_BYTES = 16  # a shared key shorter than this is refused (a generated key has 32)
+KEY_BYTES = 32
+REPLAY_WINDOW = 64  # RFC 4303 sliding window, sequence numbers
 
 TLM_CHANNELS = ("base_acc", "payload_acc", "shaker_v", "coil_v")
 TLM_UNITS = ("m/s^2", "m/s^2", "V", "V")
@@ -32,7 +40,7 @@ IO_LATENCY_UNKNOWN = 0xFF  # TLM.io_latency_samples of a target that does not de
 ERROR_MESSAGE_BYTES = 48
 
 DEFAULT_WATCHDOG_MS = 250
-WATCHDOG_MS_RANGE = (20, 0xFFFF)
+WATCHDOG_MS_RANGE = (10, 1000)  # version 2: the target refuses a watchdog outside 10 ms .. 1 s
 DEFAULT_RAMP_MS = 20
 RAMP_MS_RANGE = (1, 1000)
 HEARTBEAT_MIN_HZ = 20.0
@@ -59,6 +67,9 @@ class PacketType(enum.IntEnum):
     TLM = 5  # target -> host
     STATUS = 6  # target -> host
     ERROR = 7  # target -> host
+    HELLO = 8  # host -> target: opens a session (tagged with the shared key)
+    CHALLENGE = 9  # target -> host: the target's nonce (tagged with the session key)
+    LIMITS = 10  # host -> target: the target's output limits for the session
 
 
 class Mode(enum.IntEnum):
@@ -105,6 +116,8 @@ class AckReason(enum.IntEnum):
     TOO_LARGE = 1  # total_bytes exceeds the target's parameter memory
     BUSY = 2  # closed loop is running with the loaded set
     MALFORMED = 3  # CRC matches but the serialised set is invalid
+    UNSTABLE = 4  # the controller's closed loop with the target's plant model is not stable
+    LOCKED = 5  # LIMITS: the session already holds other limits (uploaded once per session)
 
 
 class ErrorCode(enum.IntEnum):
@@ -122,6 +135,11 @@ class ErrorCode(enum.IntEnum):
     DRIVE_WINDOW = 10  # detail = run-relative first frame of the refused DRIVE block
     OVERRUN = 11  # detail = overrun count
     WATCHDOG_TRIPPED = 12  # detail = ms since the last CMD
+    FOREIGN = 13  # a datagram that failed authentication came from another address; detail = its IPv4
+    TARGET_LIMIT = 14  # the target ended a run at one of its limits; detail = 0 shaker, 1 coil
+    NO_LIMITS = 15  # a run needs the session's LIMITS first
+    SESSION_TAKEN = 16  # another host holding the key opened a session (sent to the old host)
+    TOO_LONG = 17  # duration_samples beyond the target's record memory; detail = its maximum
 
 
 class CmdFlag(enum.IntFlag):
@@ -161,7 +179,7 @@ _CAPABILITY_MASK = sum(int(f) for f in Capability)
 
 
 # ---------------------------------------------------------------------------------- errors
-WireReason = Literal["truncated", "magic", "version", "length", "crc", "type", "field", "param_set", "assembly"]
+WireReason = Literal["truncated", "magic", "version", "length", "crc", "tag", "type", "field", "param_set", "assembly"]
 
 
 class WireError(DataError):
