@@ -95,7 +95,7 @@ def protocol_of(run: Path, set_: list[str] | None):
     from .store import runfile as rf
 
     text = rf.read_text(run, "protocol")
-    stored = json.loads(rf.read_attrs(run, "protocol").get("overrides", "[]"))
+    stored = rf.stored_overrides(run)
     return P.loads(text, where=f"{run}:/protocol", overrides=list(stored) + list(set_ or ()))
 
 

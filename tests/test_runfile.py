@@ -123,7 +123,7 @@ def test_acq_record_round_trip(tmp_path, paper_protocol):
     path = _new(tmp_path, paper_protocol)
     n = 64
     rng = np.random.default_rng(0)
-    rec = Recording(fs_hz=1000.0, channels={"base_acc": rng.standard_normal(n), "payload_acc": rng.standard_normal(n)},
+    rec = Recording(fs_hz=5000.0, channels={"base_acc": rng.standard_normal(n), "payload_acc": rng.standard_normal(n)},
                     drive={"shaker": np.sin(np.arange(n)), "coil": np.zeros(n)},
                     units={"base_acc": "m/s^2", "payload_acc": "m/s^2", "shaker": "V", "coil": "V"}, status="complete",
                     events=[{"sample": 3, "kind": "info", "detail": "x"}],
@@ -132,7 +132,7 @@ def test_acq_record_round_trip(tmp_path, paper_protocol):
     with rf.transaction(path) as f:
         group = acq.write_acq(f, "primary", rec, attrs={"excitation": '{"kind": "log_sweep"}'})
     back = acq.read_latest(path, "primary")
-    assert back.group == group == "acq/001_primary" and back.fs_hz == 1000.0 and back.status == "complete"
+    assert back.group == group == "acq/001_primary" and back.fs_hz == 5000.0 and back.status == "complete"
     for ch in rec.channels:
         np.testing.assert_array_equal(back.channels[ch], rec.channels[ch])
         np.testing.assert_array_equal(back.overload[ch], rec.overload[ch])

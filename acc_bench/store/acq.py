@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
 from ..jsonable import plain
+from . import checks
 from . import runfile as rf
 
 #: Units of the accelerometer channels unless the backend names others.
@@ -24,6 +26,9 @@ INPUT_UNITS = "m/s^2"
 DRIVE_UNITS = "V"
 #: The input channels of the bench, in the order they are recorded.
 INPUT_CHANNELS = ("base_acc", "payload_acc")
+#: The inputs each acquisition label must hold (the secondary channel's input is the coil
+#: command, so an imported secondary record may lack the base accelerometer).
+REQUIRED_CHANNELS = {"primary": INPUT_CHANNELS, "noise": INPUT_CHANNELS, "secondary": ("payload_acc",)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,13 +84,61 @@ def write_acq(f: Any, label: str, rec: Any, *, attrs: Mapping[str, Any]) -> str:
 
 
 def read_acq(path: str | Path, group: str) -> StoredAcq:
-    """The acquisition stored in ``group`` (e.g. from :func:`~acc_bench.store.runfile.find_acq`)."""
-    arrays, attrs, _ = rf.read_record(path, group)
-    channels = {k: v for k, v in arrays.items() if k in INPUT_CHANNELS}
-    drive = {k[len("drive_"):]: v for k, v in arrays.items() if k.startswith("drive_")}
-    overload = {k[len("overload_"):]: v for k, v in arrays.items() if k.startswith("overload_")}
-    events = json.loads(arrays.get("events", "[]"))
-    return StoredAcq(group, float(attrs["fs_hz"]), channels, drive, overload, attrs, events)
+    """The acquisition stored in ``group`` (e.g. from :func:`~acc_bench.store.runfile.find_acq`).
+
+    Checked: the input channels of :data:`REQUIRED_CHANNELS` present, floating-point, 1-D, of one length, with units, no
+    infinities (NaN marks samples the backend lost); drives in V; overload masks boolean of the
+    same length; events a JSON list; ``fs_hz`` finite and > 0 and equal to the stored protocol's
+    ``bench.fs_hz``; ``status`` complete or aborted.
+
+    Raises
+    ------
+    RunFileError
+        naming the file, the group and what is wrong.
+    """
+    rec = checks.read(path, group)
+    fs = rec.num_attr("fs_hz", positive=True)
+    rec.text_attr("status", choices=("complete", "aborted"))
+    label = group.rsplit("/", 1)[-1].split("_", 1)[-1]
+    needed = REQUIRED_CHANNELS.get(label, INPUT_CHANNELS)
+    missing = [ch for ch in needed if ch not in rec.arrays]
+    if missing:
+        raise rec.error(f": input channel(s) {missing} missing")
+    n = None
+    channels: dict[str, np.ndarray] = {}
+    for ch in INPUT_CHANNELS:
+        if ch in rec.arrays:
+            channels[ch] = rec.array(ch, "float", finite="nan_ok", units="*", length=n)
+            n = channels[ch].shape[0]
+    drive = {k[len("drive_"):]: rec.array(k, "float", units=DRIVE_UNITS, length=n)
+             for k in rec.arrays if k.startswith("drive_")}
+    overload = {k[len("overload_"):]: rec.array(k, "bool", length=n, finite=False)
+                for k in rec.arrays if k.startswith("overload_")}
+    events = json.loads(rec.text("events")) if rec.has("events") else []
+    if not isinstance(events, list):
+        raise rec.error("/events: expected a JSON list")
+    rec.json_attr("meta", dict, default=None)
+    if "excitation" in rec.attrs:
+        rec.json_attr("excitation", dict)
+    stored = protocol_rate_hz(path)
+    if stored is not None and not math.isclose(stored, fs, rel_tol=1e-9):
+        raise rec.error(f": recorded at fs_hz = {fs:g} Hz but the stored protocol says bench.fs_hz = {stored:g} Hz")
+    return StoredAcq(group, fs, channels, drive, overload, rec.attrs, events)
+
+
+_RATES: dict[tuple[str, int, int], float | None] = {}
+
+
+def protocol_rate_hz(path: str | Path) -> float | None:
+    """``bench.fs_hz`` of the protocol stored in a run file (with its stored overrides), Hz."""
+    from .. import protocol as P
+
+    st = Path(path).stat()
+    key = (str(Path(path).resolve()), st.st_mtime_ns, st.st_size)
+    if key not in _RATES:
+        p = P.loads(rf.read_text(path, "protocol"), where=f"{path}:/protocol", overrides=rf.stored_overrides(path))
+        _RATES[key] = float(p.bench.fs_hz) if p.bench.fs_hz else None
+    return _RATES[key]
 
 
 def read_latest(path: str | Path, label: str) -> StoredAcq:

@@ -11,9 +11,12 @@ import json
 from pathlib import Path
 from typing import Any, Mapping
 
-from ..errors import RunFileError
+import numpy as np
+
+from ..errors import DesignError, RunFileError
 from ..jsonable import plain
 from ..synthesis import Design
+from . import checks
 from . import runfile as rf
 
 #: The group the synthesize stage writes.
@@ -29,11 +32,58 @@ def write_design(f: Any, design: Design, *, source: str, summary: Mapping[str, A
                          "summary": json.dumps(plain(dict(summary)))})
 
 
+#: Shapes every design has (the plant is second order, one coil input, one measurement).
+_SHAPES: dict[str, tuple[int, ...]] = {
+    "model/A_d": (2, 2), "model/B_d": (2, 1), "model/C_d": (1, 2), "model/D_d": (1, 1),
+    "kalman/K_filter": (2, 1), "kalman/L_predictor": (2, 1), "kalman/P_post": (2, 2), "kalman/P_prior": (2, 2),
+    "kalman/Q": (2, 2), "kalman/R": (1, 1), "lqr/K_continuous": (1, 2), "lqr/K_discrete": (1, 2),
+    "lqr/S_continuous": (2, 2), "lqr/S_discrete": (2, 2), "lqr/Q_l": (2, 2), "lqr/R_l": (1, 1),
+    "luenberger/K_filter": (2, 1), "luenberger/L_predictor": (2, 1),
+}
+#: Scalars that must be finite and > 0.
+_POSITIVE = ("fs_hz", "plant/m_kg", "plant/k_n_per_m", "plant/c_ns_per_m", "R")
+
+
 def read_design(path: str | Path) -> Design:
-    """The :class:`~acc_bench.synthesis.Design` stored in ``/design/acc``."""
+    """The :class:`~acc_bench.synthesis.Design` stored in ``/design/acc``.
+
+    Checked: every array numeric and finite, the fixed shapes of :data:`_SHAPES`, each
+    feedforward state space consistent (A n x n, B n x 1, C 1 x n, D 1 x 1), the rate and the
+    plant's parameters finite and > 0, the ``summary`` attribute JSON.
+    """
     if not rf.has_group(path, GROUP):
         raise RunFileError(f"{path}: has no /{GROUP}; run `acc-bench synthesize` first")
-    return Design.from_arrays(rf.read_tree(path, GROUP))
+    tree = rf.read_tree(path, GROUP)
+    attrs = rf.read_attrs(path, GROUP)
+    rec = checks.Record(path, GROUP, tree, attrs, {})
+    for key, v in tree.items():
+        if isinstance(v, np.ndarray) and v.ndim >= 1:
+            a = rec.array(key, "complex" if v.dtype.kind == "c" else "number", ndim=v.ndim)
+            want = _SHAPES.get(key)
+            if want is not None and a.shape != want:
+                raise rec.error(f"/{key}: expected shape {want}, found {a.shape}")
+    for key in _POSITIVE:
+        if key in tree:
+            x = rec.scalar(key, "number")
+            if not x > 0:
+                raise rec.error(f"/{key}: {x}, expected > 0")
+    n = tree.get("feedforward/A_d")
+    if isinstance(n, np.ndarray):
+        k = n.shape[0]
+        for name, shape in (("A_d", (k, k)), ("B_d", (k, 1)), ("C_d", (1, k)), ("D_d", (1, 1))):
+            got = np.shape(tree.get(f"feedforward/{name}"))
+            if got != shape:
+                raise rec.error(f"/feedforward/{name}: expected shape {shape}, found {got}")
+    if "summary" in attrs:
+        rec.json_attr("summary", dict)
+
+    def make() -> Design:
+        try:
+            return Design.from_arrays(tree)
+        except DesignError as exc:
+            raise rec.error(f": {exc}") from None
+
+    return rec.build(make)
 
 
 def has_design(path: str | Path) -> bool:

@@ -22,6 +22,7 @@ from ..errors import RunFileError
 from ..metrics import ConfigurationMetrics, Evaluation, ThresholdCheck
 from ..studies import EstimatorStudy
 from ..jsonable import plain
+from . import checks
 from . import runfile as rf
 
 T_UNITS = "(m/s^2)/(m/s^2)"
@@ -120,23 +121,43 @@ def _metrics_from(d: dict[str, Any]) -> ConfigurationMetrics:
 
 
 def read_evaluation(path: str | Path, group: str) -> StoredEvaluation:
-    """The evaluation stored in ``/<group>`` (e.g. ``eval/main``)."""
-    attrs = rf.read_attrs(path, group)
+    """The evaluation stored in ``/<group>`` (e.g. ``eval/main``), every configuration checked
+    (dtypes, shapes, units, finite frequencies, predictions NaN outside the evaluated lines but
+    never infinite, JSON metrics and thresholds)."""
+    head = checks.Record(path, group, {}, rf.read_attrs(path, group), {})
+    names = head.json_attr("configurations", list)
+    if not all(isinstance(x, str) for x in names):
+        raise head.error(": attribute 'configurations' should be a JSON list of names")
     configs = []
-    for name in json.loads(attrs["configurations"]):
-        a, ca, _ = rf.read_record(path, f"{group}/{name}")
-        q = float(ca["q"])
-        configs.append(StoredConfiguration(
-            name=name, kind=str(ca["kind"]), q=None if math.isnan(q) else q, freq_hz=a["freq_hz"], T=a["T"],
-            sigma=a["sigma"], coherence=a["coherence"], excited=np.asarray(a["excited"], dtype=bool),
-            T_predicted=a["T_predicted"], dense_freq_hz=a["dense_freq_hz"], dense_T_predicted=a["dense_T_predicted"],
-            metrics=_metrics_from(json.loads(ca["metrics"])), rms_payload_mps2=float(ca["rms_payload_mps2"]),
-            n_saturated=int(ca["n_saturated"])))
-    checks = tuple(ThresholdCheck(**c) for c in json.loads(attrs.get("thresholds", "[]")))
-    return StoredEvaluation(group=group, backend=str(attrs.get("backend", "")),
-                            resonance_hz=float(attrs["resonance_hz"]), noise=bool(attrs["noise"]),
-                            model_error=float(attrs.get("model_error", 0.0)), configurations=tuple(configs),
-                            thresholds=checks)
+    for name in names:
+        rec = checks.read(path, f"{group}/{name}")
+        freq = rec.array("freq_hz", "float", units=UNITS["freq_hz"])
+        n = freq.size
+        dense = rec.array("dense_freq_hz", "float", units=UNITS["dense_freq_hz"])
+        metrics_d = rec.json_attr("metrics", dict)
+        configs.append(rec.build(lambda rec=rec, name=name, freq=freq, n=n, dense=dense, m=metrics_d: StoredConfiguration(
+            name=name, kind=rec.text_attr("kind"), q=_optional_q(rec), freq_hz=freq,
+            T=rec.array("T", "complex", length=n, finite=False, units=UNITS["T"]),
+            sigma=rec.array("sigma", "float", length=n, finite=False, units=UNITS["sigma"]),
+            coherence=rec.array("coherence", "float", length=n, finite=False),
+            excited=rec.array("excited", "bool", length=n),
+            T_predicted=rec.array("T_predicted", "complex", length=n, finite="nan_ok", units=UNITS["T_predicted"]),
+            dense_freq_hz=dense,
+            dense_T_predicted=rec.array("dense_T_predicted", "complex", length=dense.size, finite="nan_ok",
+                                        units=UNITS["dense_T_predicted"]),
+            metrics=_metrics_from(m), rms_payload_mps2=rec.num_attr("rms_payload_mps2", finite=False),
+            n_saturated=rec.num_attr("n_saturated", integer=True))))
+    checks_raw = head.json_attr("thresholds", list, default=[])
+    thresholds = head.build(lambda: tuple(ThresholdCheck(**c) for c in checks_raw))
+    return StoredEvaluation(group=group, backend=head.text_attr("backend", default=""),
+                            resonance_hz=head.num_attr("resonance_hz", positive=True),
+                            noise=head.bool_attr("noise"), model_error=head.num_attr("model_error", default=0.0),
+                            configurations=tuple(configs), thresholds=thresholds)
+
+
+def _optional_q(rec: checks.Record) -> float | None:
+    q = rec.num_attr("q", nan_ok=True)
+    return None if math.isnan(q) else q
 
 
 def write_estimator_study(f: Any, study: EstimatorStudy) -> None:

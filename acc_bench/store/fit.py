@@ -17,6 +17,7 @@ import numpy as np
 
 from ..fit import FitResult
 from ..jsonable import plain
+from . import checks
 from . import runfile as rf
 
 #: The FitResult fields stored as JSON attributes.
@@ -50,28 +51,43 @@ def write_fit(f: Any, label: str, result: FitResult, *, replace: bool, source: s
 
 def read_fit(path: str | Path, label: str = "plant") -> FitResult:
     """The :class:`~acc_bench.fit.FitResult` stored in ``/fit/<label>``."""
-    arrays, attrs, _ = rf.read_record(path, group(label))
-    j = {key: json.loads(attrs[f"{key}_json"]) for key in _JSON_FIELDS}
+    rec = checks.read(path, group(label))
+    j = {key: rec.json_attr(f"{key}_json", (dict, list), null_ok=key == "band_hz") for key in _JSON_FIELDS}
+    values = rec.array("values", "float")
+    n = values.size
+    if len(j["names"]) != n or len(j["units"]) != n:
+        raise rec.error(f": names_json/units_json list {len(j['names'])}/{len(j['units'])} names for {n} values")
+    stderr = rec.array("stderr", "float", length=n, finite="nan_ok")
+    covariance = rec.array("covariance", "float", ndim=2, shape=(n, n), finite="nan_ok")
+    ci95 = rec.array("ci95", "float", ndim=2, shape=(n, 2), finite="nan_ok")
+    correlation = rec.array("correlation", "float", ndim=2, shape=(n, n), finite="nan_ok", optional=True)
     band = j["band_hz"]
-    if isinstance(band, dict):
-        band = {k: tuple(v) if v is not None else None for k, v in band.items()}
-    elif band is not None:
-        band = tuple(band)
 
-    def optional(name: str) -> float | None:
-        v = float(attrs[name])
-        return None if not np.isfinite(v) else v
+    def make() -> FitResult:
+        b = band
+        if isinstance(b, dict):
+            b = {k: tuple(v) if v is not None else None for k, v in b.items()}
+        elif b is not None:
+            b = tuple(b)
+        kinds = rec.json_attr("ci95_kind_json", list, default=None, null_ok=True)
+        return FitResult(
+            channel=rec.text_attr("channel"), names=tuple(j["names"]), values=values, stderr=stderr,
+            covariance=covariance, ci95=ci95, units=tuple(j["units"]), derived=j["derived"],
+            n_lines_used=rec.num_attr("n_lines_used", integer=True), excluded=j["excluded"],
+            chi2_red=rec.num_attr("chi2_red", finite=False), dof=rec.num_attr("dof", integer=True),
+            diagnostics=j["diagnostics"], band_hz=b, model=rec.text_attr("model"),
+            m_kg=rec.num_attr("m_kg", positive=True), fs_hz=_optional(rec, "fs_hz"),
+            delay_samples=_optional(rec, "delay_samples"), fitted=tuple(j["fitted"]), correlation=correlation,
+            scale_by_chi2=rec.bool_attr("scale_by_chi2"),
+            adequacy=rec.json_attr("adequacy_json", dict, default=None, null_ok=True),
+            ci95_kind=None if kinds is None else tuple(kinds))
 
-    kinds = json.loads(attrs.get("ci95_kind_json", "null"))
-    return FitResult(
-        channel=attrs["channel"], names=tuple(j["names"]), values=arrays["values"], stderr=arrays["stderr"],
-        covariance=arrays["covariance"], ci95=arrays["ci95"], units=tuple(j["units"]), derived=j["derived"],
-        n_lines_used=int(attrs["n_lines_used"]), excluded=j["excluded"], chi2_red=float(attrs["chi2_red"]),
-        dof=int(attrs["dof"]), diagnostics=j["diagnostics"], band_hz=band, model=attrs["model"],
-        m_kg=float(attrs["m_kg"]), fs_hz=optional("fs_hz"), delay_samples=optional("delay_samples"),
-        fitted=tuple(j["fitted"]), correlation=arrays.get("correlation"),
-        scale_by_chi2=bool(attrs["scale_by_chi2"]), adequacy=json.loads(attrs.get("adequacy_json", "null")),
-        ci95_kind=None if kinds is None else tuple(kinds))
+    return rec.build(make)
+
+
+def _optional(rec: checks.Record, name: str) -> float | None:
+    v = rec.num_attr(name, nan_ok=True)
+    return None if not np.isfinite(v) else v
 
 
 def has_fit(path: str | Path, label: str = "plant") -> bool:

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..frf import FRF
 from ..jsonable import plain
+from . import checks
 from . import runfile as rf
 
 Channel = Literal["primary", "secondary"]
@@ -79,13 +80,35 @@ def write_frf(f: Any, rec: StoredFrf, *, replace: bool) -> None:
 
 
 def read_frf(path: str | Path, label: str) -> StoredFrf:
-    """The FRF stored in ``/frf/<label>``."""
-    a, attrs, _ = rf.read_record(path, group(label))
-    frf = FRF(freq_hz=a["freq_hz"], H=a["H"], coherence=a["coherence"], n_avg=int(a["n_avg"]),
-              estimator=str(a["estimator"]), sigma=a["sigma"], rel_error=a["rel_error"], excited=a["excited"],
-              meta=json.loads(attrs.get("meta", "{}")))
-    return StoredFrf(label=label, frf=frf, flagged=np.asarray(a["flagged"], dtype=bool),
-                     source=str(attrs.get("source", "")), n_clipped_samples=int(attrs.get("n_clipped_samples", 0)))
+    """The FRF stored in ``/frf/<label>``.
+
+    Checked: ``freq_hz`` finite, 1-D, in Hz; ``H`` complex in :data:`H_UNITS` of the label and
+    ``sigma`` real, both finite on every excited line; ``coherence``, ``rel_error``, ``excited``,
+    ``flagged`` of the same length; ``n_avg`` an integer >= 1; ``meta`` a JSON object.
+    """
+    rec = checks.read(path, group(label))
+    freq = rec.array("freq_hz", "float", units="Hz")
+    n = freq.size
+    h_units = H_UNITS.get(label, "*")
+    H = rec.array("H", "complex", length=n, finite=False, units=h_units)
+    sigma = rec.array("sigma", "float", length=n, finite=False, units=h_units)
+    excited = rec.array("excited", "bool", length=n)
+    flagged = rec.array("flagged", "bool", length=n)
+    coherence = rec.array("coherence", "float", length=n, finite=False)
+    rel_error = rec.array("rel_error", "float", length=n, finite=False)
+    for name, x in (("H", H), ("sigma", sigma), ("coherence", coherence)):
+        bad = excited & ~np.isfinite(x)
+        if np.any(bad):
+            raise rec.error(f"/{name}: {int(np.sum(bad))} non-finite value(s) on excited lines")
+    n_avg = rec.scalar("n_avg", "int")
+    if n_avg < 1:
+        raise rec.error(f"/n_avg: {n_avg}, expected >= 1")
+    meta = rec.json_attr("meta", dict, default={})
+    frf = rec.build(lambda: FRF(freq_hz=freq, H=H, coherence=coherence, n_avg=int(n_avg),
+                                estimator=rec.text("estimator"), sigma=sigma, rel_error=rel_error, excited=excited,
+                                meta=meta))
+    return StoredFrf(label=label, frf=frf, flagged=flagged, source=rec.text_attr("source", default=""),
+                     n_clipped_samples=int(rec.num_attr("n_clipped_samples", default=0, integer=True)))
 
 
 def has_frf(path: str | Path, label: str) -> bool:

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..jsonable import plain
 from ..noise import NoiseStats
+from . import checks
 from . import runfile as rf
 
 #: Units of the stored datasets (accelerometers, m/s^2).
@@ -61,11 +62,18 @@ def write_noise(f: Any, channel: str, stats: NoiseStats, *, replace: bool, sourc
 
 
 def read_noise(path: str | Path, channel: str = "payload_acc") -> StoredNoise:
-    """The noise statistics stored in ``/noise/<channel>``."""
-    a, attrs, _ = rf.read_record(path, group(channel))
-    return StoredNoise(channel=channel, source=str(attrs.get("source", "")), mean=float(a["mean"]),
-                       variance=float(a["variance"]), R=float(a["R"]), freq_hz=np.asarray(a["freq_hz"]),
-                       psd=np.asarray(a["psd"]), stats=json.loads(attrs["stats"]))
+    """The noise statistics stored in ``/noise/<channel>`` (checked: finite, shapes, :data:`UNITS`,
+    ``R`` and ``variance`` > 0, ``stats`` a JSON object)."""
+    rec = checks.read(path, group(channel))
+    freq = rec.array("freq_hz", "float", units=UNITS["freq_hz"])
+    psd = rec.array("psd", "float", length=freq.size, units=UNITS["psd"])
+    values = {k: rec.scalar(k, "number", units=UNITS[k]) for k in ("mean", "variance", "R")}
+    for k in ("variance", "R"):
+        if not values[k] > 0:
+            raise rec.error(f"/{k}: {values[k]}, expected > 0")
+    return StoredNoise(channel=channel, source=rec.text_attr("source", default=""), mean=float(values["mean"]),
+                       variance=float(values["variance"]), R=float(values["R"]), freq_hz=freq, psd=psd,
+                       stats=rec.json_attr("stats", dict))
 
 
 def has_noise(path: str | Path, channel: str = "payload_acc") -> bool:

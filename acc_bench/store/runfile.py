@@ -359,6 +359,15 @@ def _stamp(f: h5py.File, g: h5py.Group) -> None:
 
 
 def _append_log(f: h5py.File, command: str) -> None:
+    link = f.get("log", getlink=True)
+    if link is None:  # deleted by hand or by damage: a new log, which says so
+        log = f.create_dataset("log", shape=(0,), maxshape=(None,), dtype=_STR, chunks=(64,))
+        log.attrs["units"] = "1"
+        _lock.note(f"{f.filename}: had no /log; started a new one")
+    elif not isinstance(link, h5py.HardLink) or not isinstance(f["log"], h5py.Dataset) \
+            or f["log"].dtype.kind not in "OS" or f["log"].ndim != 1 or f["log"].maxshape != (None,):
+        raise RunFileError(f"{f.filename}: /log is not the run file's log (a resizable list of text lines); "
+                           "the run file is damaged or was edited")
     log = f["log"]
     log.resize((log.shape[0] + 1,))
     log[-1] = f"{_utc_now()}  acc-bench {__version__}  {command}"
@@ -520,6 +529,18 @@ def read_attrs(path: str | Path, group: str = "/") -> dict[str, Any]:
         obj = _get(f, path, group, missing=f"{path}: has no /{group.lstrip('/')}")
         _seen(path, f, group)
         return _strip(obj.attrs)
+
+
+def stored_overrides(path: str | Path) -> list[str]:
+    """The ``--set`` overrides stored with the protocol (``/protocol@overrides``, a JSON list)."""
+    raw = read_attrs(path, "protocol").get("overrides", "[]")
+    try:
+        v = json.loads(raw)
+    except (TypeError, ValueError) as exc:
+        raise RunFileError(f"{path}: /protocol: attribute 'overrides' is not valid JSON ({exc})") from None
+    if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+        raise RunFileError(f"{path}: /protocol: attribute 'overrides' should be a JSON list of strings")
+    return v
 
 
 def next_acq_name(f: h5py.File, label: str) -> str:
