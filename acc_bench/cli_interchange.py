@@ -58,3 +58,23 @@ def import_(
     else:
         text = "\n".join(f"frf/{ch}: {v['n_lines']} lines from {v['source']}" for ch, v in s["frf"].items())
     emit(s, as_json, text)
+
+
+class ExportFormat(str, enum.Enum):
+    uff = "uff"
+    mat = "mat"
+    csv = "csv"
+    json = "json"
+
+
+def export(
+    run: Annotated[Path, typer.Argument(help="Run file (HDF5).")],
+    format_: Annotated[ExportFormat, typer.Option("--format", help="uff, mat, csv (a folder) or json.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="File to write (a folder for csv and c).")],
+    as_json: JsonOpt = False,
+) -> None:
+    """Export FRFs, fit, noise, designs and metrics for other tools, or the controller as C99."""
+    from .stages import export as exp
+
+    s = exp.run_export(run, format_.value, out)
+    emit(s, as_json, f"{run} -> {format_.value}: " + ", ".join(s["files"]))

@@ -98,8 +98,8 @@ class CsvRecording(Recording):
 def read_frf_table(path: str, src: str) -> dict[str, np.ndarray]:
     """An FRF from a CSV table: ``freq_hz`` and either ``<src>_re``/``<src>_im`` or
     ``<src>_db``/``<src>_deg`` (``re``/``im``, ``db``/``deg`` when ``src`` is empty), with
-    an optional ``<src>_coherence``; returns ``freq_hz``, ``H`` (complex) and ``coherence``
-    (None when absent)."""
+    optional ``<src>_coherence`` and ``<src>_sigma`` (standard error of H); returns ``freq_hz``,
+    ``H`` (complex), ``coherence`` and ``sigma`` (None when absent)."""
     import pandas as pd
 
     headers, sep = read_header(path)
@@ -120,12 +120,13 @@ def read_frf_table(path: str, src: str) -> dict[str, np.ndarray]:
     else:
         raise DataError(f"{path}: no FRF {src!r}: expected columns {pre}re and {pre}im, or {pre}db and {pre}deg "
                         f"(it has: {', '.join(headers)})")
-    coh_c = col("coherence")
-    use = [f_col, *parts] + ([coh_c] if coh_c else [])
+    coh_c, sig_c = col("coherence"), col("sigma")
+    use = [f_col, *parts] + [c for c in (coh_c, sig_c) if c]
     try:
         df = pd.read_csv(path, sep=sep, usecols=use, dtype=np.float64, encoding="utf-8-sig", **_PRECISION)
     except (ValueError, pd.errors.ParserError) as exc:
         raise DataError(f"{path}: FRF table holds something that is not a number ({str(exc).splitlines()[0]})") from None
     a, b = df[parts[0]].to_numpy(), df[parts[1]].to_numpy()
     H = a + 1j * b if parts[0] == re_c else 10.0 ** (a / 20.0) * np.exp(1j * np.deg2rad(b))
-    return {"freq_hz": df[f_col].to_numpy(), "H": H, "coherence": df[coh_c].to_numpy() if coh_c else None}
+    return {"freq_hz": df[f_col].to_numpy(), "H": H, "coherence": df[coh_c].to_numpy() if coh_c else None,
+            "sigma": df[sig_c].to_numpy() if sig_c else None}

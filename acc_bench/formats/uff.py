@@ -99,8 +99,9 @@ class UffRecording(Recording):
 
 
 def read_frf(path: str, src: str) -> dict[str, Any]:
-    """The FRF record ``src`` (function type 4) and the coherence record whose ID line 1 is
-    ``<id1> coherence`` if there is one: ``freq_hz``, ``H``, ``coherence`` (or None), ``unit``."""
+    """The FRF record ``src`` (function type 4), with the coherence (function type 6) and standard
+    error (function type 0) records whose ID line 1 is ``<id1> coherence`` / ``<id1> sigma`` if the
+    file has them: ``freq_hz``, ``H``, ``coherence`` and ``sigma`` (or None), ``unit``."""
     records = read_58(path)
     _, rec = _find(path, records, src)
     if _func(rec) != FUNC_FRF:
@@ -108,14 +109,16 @@ def read_frf(path: str, src: str) -> dict[str, Any]:
                         f"({FUNC_NAMES.get(_func(rec), 'unknown')}), not 4 (frequency response)")
     freq = np.asarray(rec["x"], dtype=float)
     H = np.asarray(rec["data"]).astype(complex)
-    coh = None
+    extra: dict[str, np.ndarray | None] = {"coherence": None, "sigma": None}
     name = str(rec.get("id1", "")).strip()
     for r in records:
-        if _func(r) == FUNC_COHERENCE and str(r.get("id1", "")).strip() == f"{name} coherence":
-            c = np.asarray(r["data"]).real.astype(float)
-            if c.shape == freq.shape:
-                coh = c
-    return {"freq_hz": freq, "H": H, "coherence": coh, "unit": str(rec.get("ordinate_axis_units_lab", "")).strip()}
+        rid = str(r.get("id1", "")).strip()
+        for what, func in (("coherence", FUNC_COHERENCE), ("sigma", 0)):
+            if _func(r) == func and rid == f"{name} {what}":
+                c = np.asarray(r["data"]).real.astype(float)
+                if c.shape == freq.shape:
+                    extra[what] = c
+    return {"freq_hz": freq, "H": H, **extra, "unit": str(rec.get("ordinate_axis_units_lab", "")).strip()}
 
 
 _ZERO_EXP = {f"{a}_{b}_unit_exp": 0 for a in ("abscissa", "ordinate", "orddenom", "z_axis")

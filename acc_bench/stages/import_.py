@@ -323,15 +323,18 @@ def _frf_record(path: Path, channel: str, src: str) -> store_frf.StoredFrf:
     if unit not in _FRF_UNITS[channel]:
         raise DataError(f"{path}: FRF {src!r} is in {got['unit']!r}, not {store_frf.H_UNITS[channel]}")
     f, H = np.asarray(got["freq_hz"], dtype=float), np.asarray(got["H"], dtype=complex) * _FRF_UNITS[channel][unit]
-    coh = got.get("coherence")
-    for name, arr in (("freq_hz", f), ("H", H)) + ((("coherence", coh),) if coh is not None else ()):
-        if not np.all(np.isfinite(arr)):
+    coh, sigma = got.get("coherence"), got.get("sigma")
+    for name, arr in (("freq_hz", f), ("H", H), ("coherence", coh), ("sigma", sigma)):
+        if arr is not None and not np.all(np.isfinite(arr)):
             raise DataError(f"{path}: FRF {src!r} has non-finite values in {name}")
     if f.size < 4 or np.any(np.diff(f) <= 0):
         raise DataError(f"{path}: FRF {src!r}: freq_hz must be at least 4 increasing lines")
-    rec = FRF.from_arrays(f, H, FRF_REL_SIGMA * np.abs(H), coherence=None if coh is None else np.clip(coh, 0, 1),
-                          estimator="external", meta={"source_file": path.name, "source": src,
-                                                      "sigma": f"{FRF_REL_SIGMA:g} |H| (the file has no errors)"})
+    if sigma is None:
+        sigma, note = FRF_REL_SIGMA * np.abs(H), f"{FRF_REL_SIGMA:g} |H| (the file has no standard errors)"
+    else:
+        sigma, note = sigma * _FRF_UNITS[channel][unit], "from the file"
+    rec = FRF.from_arrays(f, H, sigma, coherence=None if coh is None else np.clip(coh, 0, 1),
+                          estimator="external", meta={"source_file": path.name, "source": src, "sigma": note})
     return store_frf.StoredFrf(label=channel, frf=rec, flagged=np.zeros(f.size, dtype=bool),
                                source=f"import:{path.name}:{src}", n_clipped_samples=0)
 

@@ -1,0 +1,354 @@
+"""The export stage: a run file's records for other tools.
+
+``acc-bench export RUN --format uff|mat|csv|json -o PATH`` (and ``--format c``, the controller as
+C99: :mod:`acc_bench.codegen`).  What each format holds:
+
+* ``uff``: one UFF file (binary, double precision; pyuff): every acquisition channel as a time
+  record (function type 1, ID line 1 ``NNN_label/<dataset>``), each FRF (function type 4, ID line 1
+  ``primary`` / ``secondary``, ordinate units (m/s^2)/(m/s^2) or (m/s^2)/V) with its coherence
+  (function type 6, ``<label> coherence``) and its standard error (function type 0,
+  ``<label> sigma``) as records of their own.
+* ``mat``: a MATLAB v5 file with the stable variable names of :data:`MAT_VARIABLES` (the README
+  lists them): ``Ad, Bd, Cd, Dd, Ts`` of the proposed controller so that ``ss(Ad, Bd, Cd, Dd, Ts)``
+  builds it, the Luenberger (model-based) one, the FRFs, every acquisition channel, and the fit,
+  noise, design and metrics as structs.
+* ``csv``: a folder of CSV files: ``acq_NNN_label.csv`` (time_s and the channels, header units),
+  ``frf_<label>.csv`` (freq_hz, <label>_re/_im/_coherence/_sigma), ``fit.csv``, ``noise.csv``,
+  ``controller_<observer>_{Ad,Bd,Cd,Dd}.csv``, ``metrics_<eval>.csv``.
+* ``json``: one file with the FRFs, fit, noise, controllers, design and metrics (no acquisitions).
+
+Every number is written so that it reads back to the same double (17 significant digits in
+text, doubles in binary): export then import gives the same acquisitions and FRFs (UFF and CSV
+leave out the lines where H is undefined, NaN for want of input power).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from ..errors import DataError
+from ..jsonable import plain
+from ..store import acq as store_acq
+from ..store import design as store_design
+from ..store import fit as store_fit
+from ..store import frf as store_frf
+from ..store import noise as store_noise
+from ..store import runfile as rf
+
+ExportFormat = Literal["uff", "mat", "csv", "json"]
+
+#: The MAT variables and what they are (units); the names are stable.
+MAT_VARIABLES: dict[str, str] = {
+    "Ts": "sample time of the controllers, s (1 / fs_hz)",
+    "fs_hz": "sample rate, Hz",
+    "Ad, Bd, Cd, Dd": "proposed controller (Kalman observer, ACC mode): inputs [base_acc_mps2; payload_acc_mps2], "
+                      "output coil_v; ss(Ad, Bd, Cd, Dd, Ts) (TD in its linear regime, saturation not included)",
+    "Ad_luenberger, Bd_luenberger, Cd_luenberger, Dd_luenberger": "model-based controller (Luenberger observer)",
+    "u_max_v": "the coil command saturation, V",
+    "frf_<label>_freq_hz, frf_<label>_H, frf_<label>_coherence, frf_<label>_sigma":
+        "FRF lines (Hz), complex H and its standard error ((m/s^2)/(m/s^2) primary, (m/s^2)/V secondary)",
+    "acq_<NNN>_<label>_<dataset>": "acquisition channels (m/s^2) and drives (V) at fs_hz",
+    "fit": "struct: k_n_per_m, c_ns_per_m, ku_n_per_v (value, stderr, ci95), m_kg, fn_hz, zeta",
+    "noise": "struct per accelerometer: noise_mean, noise_var, R",
+    "design": "struct: every matrix and gain of the design (lqr.K_discrete, kalman.L, ...)",
+    "metrics": "struct per evaluation and configuration: the transmissibility metrics, dB",
+}
+
+#: Where a controller's state space is taken from: (label, observer).
+CONTROLLERS = (("kalman", "kalman"), ("luenberger", "luenberger"))
+
+
+@dataclasses.dataclass
+class RunContents:
+    """What a run file holds, as records (the stages' types)."""
+
+    fs_hz: float | None
+    acqs: dict[str, store_acq.StoredAcq]
+    frfs: dict[str, store_frf.StoredFrf]
+    fit: dict[str, Any] | None
+    noise: dict[str, dict[str, Any]]
+    design: Any | None
+    design_arrays: dict[str, Any]
+    metrics: dict[str, list[dict[str, Any]]]
+    u_max_v: float | None
+
+    def controllers(self) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]]:
+        """observer -> (Ad, Bd, Cd, Dd, Ts) of the ACC-mode controller."""
+        if self.design is None:
+            return {}
+        from ..loop import LoopOptions
+
+        out = {}
+        for label, obs in CONTROLLERS:
+            ss = self.design.controller_statespace(LoopOptions(observer=obs, mode="acc"))
+            out[label] = (np.asarray(ss.A), np.asarray(ss.B), np.asarray(ss.C), np.asarray(ss.D), float(ss.dt))
+        return out
+
+
+def read_contents(path: Path) -> RunContents:
+    """Everything exportable in ``path`` (a record the run lacks is simply absent)."""
+    rf.check_file(path)
+    acqs = {}
+    for leaf in rf.list_groups(path, "acq"):
+        acqs[leaf] = store_acq.read_acq(path, f"acq/{leaf}")
+    frfs = {ch: store_frf.read_frf(path, ch) for ch in ("primary", "secondary") if store_frf.has_frf(path, ch)}
+    fit = plain(store_fit.read_fit(path).as_dict()) if store_fit.has_fit(path) else None
+    noise = {ch: store_noise.read_noise(path, ch).stats for ch in store_acq.INPUT_CHANNELS
+             if store_noise.has_noise(path, ch)}
+    design = store_design.read_design(path) if store_design.has_design(path) else None
+    arrays = rf.read_tree(path, store_design.GROUP) if design is not None else {}
+    metrics = {}
+    for g in rf.list_groups(path, "eval"):
+        names = json.loads(rf.read_attrs(path, f"eval/{g}").get("configurations", "[]"))
+        metrics[g] = [json.loads(rf.read_attrs(path, f"eval/{g}/{n}")["metrics"]) for n in names]
+    fs = None
+    try:
+        fs = float(json.loads(rf.read_text(path, "protocol_resolved"))["bench"]["fs_hz"])
+        u_max = float(json.loads(rf.read_text(path, "protocol_resolved"))["evaluate"]["u_max_v"])
+    except (KeyError, ValueError, TypeError):
+        u_max = None
+    return RunContents(fs, acqs, frfs, fit, noise, design, arrays, metrics, u_max)
+
+
+def _acq_datasets(a: store_acq.StoredAcq) -> dict[str, tuple[np.ndarray, str]]:
+    out = {k: (v, store_acq.INPUT_UNITS) for k, v in a.channels.items()}
+    out.update({f"drive_{k}": (v, store_acq.DRIVE_UNITS) for k, v in a.drive.items()})
+    return out
+
+
+def _defined_lines(r: Any) -> Any:
+    """The FRF without its undefined lines (NaN H where the input had no power): UFF58 and a CSV
+    reader have no NaN (pyuff writes it as 0)."""
+    keep = np.isfinite(r.H) & np.isfinite(r.sigma)
+    return dataclasses.replace(r, freq_hz=r.freq_hz[keep], H=r.H[keep], coherence=r.coherence[keep],
+                               sigma=r.sigma[keep], rel_error=r.rel_error[keep], excited=r.excited[keep])
+
+
+# ----------------------------------------------------------------------------- UFF
+def export_uff(c: RunContents, out: Path) -> list[Path]:
+    from ..formats import uff
+
+    recs = []
+    node = 1
+    for leaf, a in c.acqs.items():
+        n = next(iter(a.channels.values())).size if a.channels else 0
+        for name, (x, unit) in _acq_datasets(a).items():
+            recs.append(uff.record_58(f"{leaf}/{name}", uff.FUNC_TIME, np.arange(n) / a.fs_hz, x, unit=unit,
+                                      x_unit="s", even_inc=1.0 / a.fs_hz, rsp_node=node))
+            node += 1
+    for label, s in c.frfs.items():
+        r = _defined_lines(s.frf)
+        unit = store_frf.H_UNITS[label]
+        ref = 2 if label == "primary" else 3
+        recs.append(uff.record_58(label, uff.FUNC_FRF, r.freq_hz, r.H, unit=unit, x_unit="Hz", rsp_node=1,
+                                  ref_node=ref))
+        recs.append(uff.record_58(f"{label} coherence", uff.FUNC_COHERENCE, r.freq_hz, r.coherence, unit="1",
+                                  x_unit="Hz", rsp_node=1, ref_node=ref))
+        recs.append(uff.record_58(f"{label} sigma", 0, r.freq_hz, r.sigma, unit=unit, x_unit="Hz", rsp_node=1,
+                                  ref_node=ref))
+    if not recs:
+        raise DataError(f"export: the run holds no acquisition and no FRF to write as UFF58")
+    uff.write_58(str(out), recs)
+    return [out]
+
+
+# ----------------------------------------------------------------------------- MAT
+def _struct_tree(flat: dict[str, Any]) -> dict[str, Any]:
+    """``{"lqr/K": v}`` -> ``{"lqr": {"K": v}}`` with MATLAB-safe field names."""
+    out: dict[str, Any] = {}
+    for key, v in flat.items():
+        parts = [p if p[:1].isalpha() else f"x{p}" for p in key.split("/")]
+        node = out
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                break
+        else:
+            node[parts[-1]] = v
+    return out
+
+
+def _matlab_safe(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {(k if str(k)[:1].isalpha() else f"x{k}").replace(" ", "_").replace("-", "_"): _matlab_safe(v)
+                for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return np.asarray([np.nan if v is None else v for v in obj], dtype=float) \
+            if all(isinstance(v, (int, float)) or v is None for v in obj) else json.dumps(plain(obj))
+    if obj is None:
+        return np.nan
+    return obj
+
+
+def export_mat(c: RunContents, out: Path) -> list[Path]:
+    import scipy.io
+
+    v: dict[str, Any] = {}
+    if c.fs_hz:
+        v["fs_hz"] = c.fs_hz
+    for label, (A, B, C, D, Ts) in c.controllers().items():
+        suffix = "" if label == "kalman" else f"_{label}"
+        v.update({f"Ad{suffix}": A, f"Bd{suffix}": B, f"Cd{suffix}": C, f"Dd{suffix}": D})
+        v["Ts"] = Ts
+    if c.u_max_v is not None:
+        v["u_max_v"] = c.u_max_v
+    for label, s in c.frfs.items():
+        r = s.frf
+        v.update({f"frf_{label}_freq_hz": r.freq_hz, f"frf_{label}_H": r.H, f"frf_{label}_coherence": r.coherence,
+                  f"frf_{label}_sigma": r.sigma})
+    for leaf, a in c.acqs.items():
+        for name, (x, _unit) in _acq_datasets(a).items():
+            v[f"acq_{leaf}_{name}"] = x
+    if c.fit:
+        v["fit"] = _matlab_safe(c.fit)
+    if c.noise:
+        v["noise"] = _matlab_safe(c.noise)
+    if c.design_arrays:
+        v["design"] = _matlab_safe(_struct_tree(c.design_arrays))
+    if c.metrics:
+        v["metrics"] = _matlab_safe({g: {m["name"]: m for m in rows} for g, rows in c.metrics.items()})
+    too_long = [k for k in v if len(k) > 63]
+    if too_long:
+        raise DataError(f"export: MATLAB variable names longer than 63 characters: {', '.join(too_long)}")
+    scipy.io.savemat(out, v, long_field_names=True, do_compression=False, oned_as="column")
+    return [out]
+
+
+# ----------------------------------------------------------------------------- CSV
+def _write_csv(path: Path, cols: dict[str, np.ndarray]) -> Path:
+    import pandas as pd
+
+    pd.DataFrame(cols).to_csv(path, index=False, float_format="%.17g")
+    return path
+
+
+def export_csv(c: RunContents, out: Path) -> list[Path]:
+    import pandas as pd
+
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    for leaf, a in c.acqs.items():
+        data = _acq_datasets(a)
+        n = next(iter(data.values()))[0].size if data else 0
+        cols = {"time_s": np.arange(n) / a.fs_hz}
+        cols.update({f"{name} [{unit}]": x for name, (x, unit) in data.items()})
+        files.append(_write_csv(out / f"acq_{leaf}.csv", cols))
+    for label, s in c.frfs.items():
+        r = _defined_lines(s.frf)
+        files.append(_write_csv(out / f"frf_{label}.csv", {
+            "freq_hz": r.freq_hz, f"{label}_re": r.H.real, f"{label}_im": r.H.imag,
+            f"{label}_coherence": r.coherence, f"{label}_sigma": r.sigma}))
+    if c.fit:
+        rows = [{"parameter": k, "value": d["value"], "stderr": d.get("stderr"), "unit": rf.units_for(k)}
+                for k, d in c.fit.items() if isinstance(d, dict) and "value" in d]
+        pd.DataFrame(rows).to_csv(out / "fit.csv", index=False, float_format="%.17g")
+        files.append(out / "fit.csv")
+    if c.noise:
+        rows = []
+        for ch, st in c.noise.items():
+            rows.append({"channel": ch, **{k: (st[k]["value"] if isinstance(st.get(k), dict) else st.get(k))
+                                           for k in ("noise_mean", "noise_var", "R")}})
+        pd.DataFrame(rows).to_csv(out / "noise.csv", index=False, float_format="%.17g")
+        files.append(out / "noise.csv")
+    for label, mats in c.controllers().items():
+        for name, M in zip(("Ad", "Bd", "Cd", "Dd"), mats[:4]):
+            p = out / f"controller_{label}_{name}.csv"
+            np.savetxt(p, np.atleast_2d(M), delimiter=",", fmt="%.17g")
+            files.append(p)
+    for g, rows in c.metrics.items():
+        pd.DataFrame(rows).to_csv(out / f"metrics_{g}.csv", index=False, float_format="%.17g")
+        files.append(out / f"metrics_{g}.csv")
+    return files
+
+
+# ----------------------------------------------------------------------------- JSON
+def _cplx(x: np.ndarray) -> dict[str, list[float]]:
+    return {"re": np.real(x).tolist(), "im": np.imag(x).tolist()}
+
+
+def export_json(c: RunContents, out: Path) -> list[Path]:
+    doc: dict[str, Any] = {"schema": "acc-bench.export", "schema_version": 1, "fs_hz": c.fs_hz,
+                           "u_max_v": c.u_max_v}
+    doc["frf"] = {label: {"freq_hz": s.frf.freq_hz.tolist(), "H": _cplx(s.frf.H), "coherence": s.frf.coherence.tolist(),
+                          "sigma": s.frf.sigma.tolist(), "units": store_frf.H_UNITS[label],
+                          "estimator": s.frf.estimator} for label, s in c.frfs.items()}
+    doc["fit"] = c.fit
+    doc["noise"] = c.noise
+    doc["controllers"] = {label: {"Ad": m[0].tolist(), "Bd": m[1].tolist(), "Cd": m[2].tolist(), "Dd": m[3].tolist(),
+                                  "Ts": m[4], "inputs": ["base_acc_mps2", "payload_acc_mps2"], "outputs": ["coil_v"]}
+                          for label, m in c.controllers().items()}
+    doc["design"] = {k: (np.asarray(v).tolist() if not isinstance(v, str) else v) for k, v in c.design_arrays.items()}
+    doc["metrics"] = c.metrics
+    out.write_text(json.dumps(plain(doc), allow_nan=False, default=_nan_none) + "\n")
+    return [out]
+
+
+def _nan_none(x: Any) -> Any:  # pragma: no cover - plain() already maps NaN to None
+    return None if isinstance(x, float) and math.isnan(x) else str(x)
+
+
+EXPORTERS = {"uff": export_uff, "mat": export_mat, "csv": export_csv, "json": export_json}
+
+
+def run_export(run: Path, fmt: ExportFormat, out: Path) -> dict[str, Any]:
+    """Export ``run`` as ``fmt`` to ``out`` (a file; a folder for csv); returns the summary."""
+    if fmt not in EXPORTERS:
+        raise DataError(f"export: unknown format {fmt!r} (uff, mat, csv, json, c)")
+    c = read_contents(run)
+    if fmt != "csv" and out.is_dir():
+        raise DataError(f"export: {out} is a directory; --format {fmt} writes a file")
+    if fmt != "csv":
+        out.parent.mkdir(parents=True, exist_ok=True)
+    files = EXPORTERS[fmt](c, out)
+    return {"run": str(run), "format": fmt, "files": [str(p) for p in files],
+            "acquisitions": list(c.acqs), "frfs": list(c.frfs), "fit": c.fit is not None,
+            "design": c.design is not None, "evaluations": list(c.metrics)}
+
+
+# ----------------------------------------------------------------------------- Python
+@dataclasses.dataclass
+class LoadedRun:
+    """A run file's records for Python users (:func:`acc_bench.load`).
+
+    Attributes
+    ----------
+    path : the run file.
+    acqs : group leaf (``001_primary``) -> :class:`~acc_bench.store.acq.StoredAcq`.
+    frfs : ``primary`` / ``secondary`` -> :class:`~acc_bench.frf.FRF`.
+    frd : the same FRFs as ``control.FrequencyResponseData`` (excited lines, omega in rad/s).
+    fit : the :class:`~acc_bench.fit.FitResult` (None before ``fit``).
+    noise : accelerometer -> its noise statistics (dict).
+    design : the :class:`~acc_bench.synthesis.Design` (None before ``synthesize``).
+    controllers : ``kalman`` / ``luenberger`` -> the ACC controller as a discrete ``control.StateSpace``.
+    metrics : evaluation group -> one metrics dict per configuration.
+    """
+
+    path: Path
+    acqs: dict[str, store_acq.StoredAcq]
+    frfs: dict[str, Any]
+    frd: dict[str, Any]
+    fit: Any
+    noise: dict[str, dict[str, Any]]
+    design: Any
+    controllers: dict[str, Any]
+    metrics: dict[str, list[dict[str, Any]]]
+
+
+def load_run(path: str | Path) -> LoadedRun:
+    """Every record of the run file at ``path`` (see :class:`LoadedRun`)."""
+    from ..loop import LoopOptions
+
+    path = Path(path)
+    c = read_contents(path)
+    frfs = {k: s.frf for k, s in c.frfs.items()}
+    ctrls = {} if c.design is None else {
+        label: c.design.controller_statespace(LoopOptions(observer=obs, mode="acc")) for label, obs in CONTROLLERS}
+    return LoadedRun(path=path, acqs=c.acqs, frfs=frfs, frd={k: r.to_frd() for k, r in frfs.items()},
+                     fit=store_fit.read_fit(path) if c.fit is not None else None, noise=c.noise, design=c.design,
+                     controllers=ctrls, metrics=c.metrics)
