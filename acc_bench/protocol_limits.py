@@ -10,10 +10,13 @@ the file and the dotted key:
   against physics and against the other fields (the limits are the constants below, with their
   reasons), and the memory every record needs against :func:`max_record_bytes`.
 
-The memory of a record is ``n_samples x RECORD_CHANNELS x 8 B x WORK_COPIES``: the drive and the
+The memory of a record is ``n_samples x RECORD_CHANNELS x 8 B x copies``: the drive and the
 recording of both outputs and both inputs as float64, times the working copies the acquisition,
-the run-file write and the estimators hold at once (measured: ``benchmarks/fuzz_protocol.py
---memory``).  The limit is ``ACC_BENCH_MAX_RECORD_GIB`` GiB (default 4).
+the run-file write and the estimators hold at once: :data:`WORK_COPIES` for an identify record,
+``EVAL_COPIES + n_configurations`` for the evaluation sweep (measured with ``/usr/bin/time -f
+%M`` on identify and evaluate at two record lengths: 3.8 copies for the noise record, 4.8 for a
+sweep, 6.7 for a four-configuration evaluation).  The limit is ``ACC_BENCH_MAX_RECORD_GIB`` GiB
+(default 4).
 """
 
 from __future__ import annotations
@@ -45,8 +48,11 @@ RAMP_FRACTION = 0.25
 MAX_ABORT_RAMP_S = 1.0
 #: float64 arrays per sample of a record: shaker and coil drives, base and payload accelerations
 RECORD_CHANNELS = 4
-#: copies of a record held at once (drive, padded drive, recording, run-file write, estimator work)
-WORK_COPIES = 4
+#: copies of an identify record held at once (drive, padded drive, recording, run-file write,
+#: estimator work): measured 3.8 (noise) and 4.8 (a sweep and its FRF)
+WORK_COPIES = 5
+#: evaluation: this many copies plus one per configuration (measured 6.7 for four configurations)
+EVAL_COPIES = 3
 #: largest stepped-sine table: the steps are generated and analysed one by one in Python
 MAX_STEPS = 5000
 #: the default record memory limit, GiB (ACC_BENCH_MAX_RECORD_GIB overrides it)
@@ -96,6 +102,8 @@ def excitation_period_s(cfg: ExcitationSpec) -> float | None:
         return cfg.period_s if cfg.period_s is not None else 4.0
     if cfg.kind in ("schroeder_multisine", "random_multisine"):
         return cfg.period_s if cfg.period_s is not None else 1.0
+    if cfg.kind == "detection_multisine":
+        return cfg.period_s if cfg.period_s is not None else 2.0
     return None
 
 
@@ -106,7 +114,10 @@ def excitation_duration_s(cfg: ExcitationSpec) -> float:
     if cfg.kind == "stepped_sine":
         return cfg.n_steps * (2 * cfg.fade_s + cfg.settle_s + cfg.dwell_s)
     period = excitation_period_s(cfg)
-    assert period is not None
+    if period is None:  # a kind this module does not know yet: no bound to state
+        return 0.0
+    if cfg.kind == "detection_multisine":  # n_realisations blocks of n_periods each
+        return period * (cfg.n_realisations * cfg.n_periods + 1)
     return period * (cfg.n_periods + 1)
 
 
@@ -115,9 +126,9 @@ def record_samples(duration_s: float, fs_hz: float) -> float:
     return duration_s * fs_hz
 
 
-def record_bytes(n_samples: float) -> float:
-    """Memory the acquisition of ``n_samples`` samples needs, bytes (see the module docstring)."""
-    return n_samples * RECORD_CHANNELS * 8 * WORK_COPIES
+def record_bytes(n_samples: float, copies: int = WORK_COPIES) -> float:
+    """Memory a record of ``n_samples`` samples needs with ``copies`` working copies, bytes."""
+    return n_samples * RECORD_CHANNELS * 8 * copies
 
 
 def _gib(n_bytes: float) -> str:
@@ -125,12 +136,12 @@ def _gib(n_bytes: float) -> str:
     return f"{g:.3g} GiB" if g < 1000 else f"{g:.3g} GiB ({g / 1024:.3g} TiB)"
 
 
-def _check_size(where: str, key: str, value: float, duration_s: float, fs: float) -> None:
+def _check_size(where: str, key: str, value: float, duration_s: float, fs: float, copies: int = WORK_COPIES) -> None:
     n = record_samples(duration_s, fs)
-    need, limit = record_bytes(n), max_record_bytes()
+    need, limit = record_bytes(n, copies), max_record_bytes()
     if need > limit:
         raise _fail(where, f"{key} = {value:g} makes a record of {duration_s:.4g} s = {n:.3g} samples at {fs:g} Hz, "
-                           f"which needs {_gib(need)} ({RECORD_CHANNELS} channels x 8 B x {WORK_COPIES} copies); "
+                           f"which needs {_gib(need)} ({RECORD_CHANNELS} channels x 8 B x {copies} copies); "
                            f"the limit is {_gib(limit)} (ACC_BENCH_MAX_RECORD_GIB)")
 
 
@@ -140,6 +151,8 @@ def _size_key(label: str, cfg: ExcitationSpec) -> tuple[str, float]:
         return f"{label}.duration_s", cfg.duration_s if cfg.duration_s is not None else 30.0
     if cfg.kind == "stepped_sine":
         return f"{label}.n_steps", cfg.n_steps
+    if cfg.kind == "detection_multisine":
+        return f"{label}.n_realisations", cfg.n_realisations
     if cfg.kind in ("log_sweep", "linear_sweep") and cfg.rate_oct_per_min is not None and cfg.kind == "log_sweep":
         return f"{label}.rate_oct_per_min", cfg.rate_oct_per_min
     return f"{label}.n_periods", cfg.n_periods
@@ -183,7 +196,8 @@ def _check_excitation(where: str, label: str, cfg: ExcitationSpec, p: Protocol, 
                                f"{cfg.f_start_hz:g} Hz")
     duration = excitation_duration_s(cfg)
     key, value = _size_key(label, cfg)
-    _check_size(where, key, value, duration, fs)
+    copies = EVAL_COPIES + len(p.evaluate.configurations) if label == "evaluate.sweep" else WORK_COPIES
+    _check_size(where, key, value, duration, fs, copies)
     return duration
 
 
@@ -228,7 +242,7 @@ def check_protocol(p: Protocol, where: str) -> None:
         durations[label] = _check_excitation(where, label, cfg, p, dac_v)
     durations["identify.noise"] = p.identify.noise.duration_s
     _check_size(where, "identify.noise.duration_s", p.identify.noise.duration_s, p.identify.noise.duration_s, fs)
-    shortest = min(durations, key=durations.__getitem__)
+    shortest = min((k for k, v in durations.items() if v > 0), key=durations.__getitem__)
     if safety.ramp_s > RAMP_FRACTION * durations[shortest]:
         raise _fail(where, f"safety.ramp_s = {safety.ramp_s:g} s is more than {RAMP_FRACTION:g} of the shortest "
                            f"drive ({shortest}: {durations[shortest]:.4g} s)")
