@@ -68,7 +68,9 @@ def overview(run: Path) -> dict[str, Any]:
     if store_fit.has_fit(run):
         out["fit"] = store_fit.read_fit(run).as_dict()
     if rf.has_group(run, "design/acc"):
-        d = json.loads(rf.read_attrs(run, "design/acc").get("summary", "{}"))
+        from .store.design import read_summary
+
+        d = read_summary(run)
         out["design"] = {k: d.get(k) for k in ("fs_hz", "k1", "k2", "R", "lqr_form")}
         out["design"]["kalman_q"] = (d.get("kalman") or {}).get("Q", [[None]])[0][0]
         out["design"]["stability"] = d.get("stability", [])

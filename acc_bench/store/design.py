@@ -86,5 +86,11 @@ def read_design(path: str | Path) -> Design:
     return rec.build(make)
 
 
+def read_summary(path: str | Path) -> dict[str, Any]:
+    """The design's ``summary`` attribute (a JSON object; empty when absent), checked."""
+    rec = checks.Record(path, GROUP, {}, rf.read_attrs(path, GROUP), {})
+    return rec.json_attr("summary", dict, default={})
+
+
 def has_design(path: str | Path) -> bool:
     return rf.has_group(path, GROUP)

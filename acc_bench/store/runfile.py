@@ -246,9 +246,15 @@ def transaction(path: str | Path, *, command: str = "") -> Iterator[h5py.File]:
                 f = _open_overlay(path, overlay)
                 try:
                     f.attrs[GEN_ATTR] = int(_attr(f.attrs.get(GEN_ATTR, 0)) or 0) + 1
-                    yield f
-                    if command:
-                        _append_log(f, command)
+                    try:
+                        yield f
+                        if command:
+                            _append_log(f, command)
+                    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
+                        if isinstance(exc, RunFileError) or not _raised_in_h5py(exc):
+                            raise
+                        raise RunFileError(f"{path}: cannot write, the run file is damaged "
+                                           f"({_first_line(exc)})") from None
                 finally:
                     f.close()
                 with _signals_held(), _lock.commit_gate(path, exclusive=True):
@@ -261,6 +267,16 @@ def transaction(path: str | Path, *, command: str = "") -> Iterator[h5py.File]:
                 os.close(fd)
     finally:
         _forget_reads(path)
+
+
+def _raised_in_h5py(exc: BaseException) -> bool:
+    """Whether ``exc`` came out of h5py (damage met while writing), not out of the stage's code."""
+    tb = exc.__traceback__
+    last = None
+    while tb is not None:
+        last = tb.tb_frame.f_code.co_filename
+        tb = tb.tb_next
+    return last is not None and "h5py" in Path(last).parts
 
 
 def _open_overlay(path: Path, overlay: _journal.OverlayFile) -> h5py.File:
@@ -584,15 +600,21 @@ def summary(path: str | Path) -> dict[str, Any]:
 def _no_links(f: h5py.File, path: str | Path, group: str) -> None:
     """Refuse a soft or external link anywhere under ``group`` (acc-bench writes none)."""
     base = f[group] if group else f
+    found: list[tuple[str, Any]] = []
 
-    def visit(name: str, link: Any) -> None:
+    def visit(name: str, link: Any) -> Any:
         if isinstance(link, (h5py.SoftLink, h5py.ExternalLink)):
-            kind = "a soft" if isinstance(link, h5py.SoftLink) else "an external"
-            full = "/".join(x for x in (group.strip("/"), name) if x)
-            raise RunFileError(f"{path}: /{full} is {kind} link, not a stored record "
-                               "(the run file was edited or is damaged)")
+            found.append((name, link))
+            return True  # stop (an exception raised inside h5py's visit would not come out clean)
+        return None
 
     base.visititems_links(visit)
+    if found:
+        name, link = found[0]
+        kind = "a soft" if isinstance(link, h5py.SoftLink) else "an external"
+        full = "/".join(x for x in (group.strip("/"), name) if x)
+        raise RunFileError(f"{path}: /{full} is {kind} link, not a stored record "
+                           "(the run file was edited or is damaged)")
 
 
 def write_drive_file(path: str | Path, excitation: Any, *, protocol_text: str, protocol_sha256: str) -> Path:
