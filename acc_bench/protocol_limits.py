@@ -53,6 +53,9 @@ RECORD_CHANNELS = 4
 WORK_COPIES = 5
 #: evaluation: this many copies plus one per configuration (measured 6.7 for four configurations)
 EVAL_COPIES = 3
+#: analysed periods (after the transient ones) the periodic estimator needs: its noise sigma has
+#: 2 (P - 1) degrees of freedom and the fit's covariance needs more than 4 (acc_bench.fit.fits)
+MIN_ANALYSED_PERIODS = 4
 #: largest stepped-sine table: the steps are generated and analysed one by one in Python
 MAX_STEPS = 5000
 #: the default record memory limit, GiB (ACC_BENCH_MAX_RECORD_GIB overrides it)
@@ -253,6 +256,12 @@ def check_protocol(p: Protocol, where: str) -> None:
     except (ValueError, TypeError):
         raise _fail(where, f"identify.frf.window = {frf.window!r} is not a scipy.signal.get_window name "
                            "(e.g. 'hann', 'hamming', 'blackman', 'boxcar', 'flattop')") from None
+    for label, cfg in (("identify.primary", p.identify.primary), ("identify.secondary", p.identify.secondary)):
+        periodic = excitation_period_s(cfg) is not None and cfg.kind != "detection_multisine"
+        if frf.estimator == "periodic" and periodic and cfg.n_periods - cfg.n_transient_periods < MIN_ANALYSED_PERIODS:
+            raise _fail(where, f"{label}.n_periods = {cfg.n_periods} with n_transient_periods = {cfg.n_transient_periods} "
+                               f"leaves {cfg.n_periods - cfg.n_transient_periods} analysed periods; the periodic "
+                               f"estimator needs at least {MIN_ANALYSED_PERIODS}")
     if frf.estimator != "periodic":
         need = frf.nperseg / fs
         for label in ("identify.primary", "identify.secondary"):
