@@ -32,6 +32,8 @@ def robust(
                                                    "on the first draws.")] = False,
     time_domain_draws: Annotated[int, typer.Option("--time-domain-draws", min=1,
                                                    help="How many draws --time-domain simulates.")] = 20,
+    noise: Annotated[bool, typer.Option("--noise/--no-noise", metavar="",
+                                        help="Sensor noise in the --time-domain runs.")] = True,
     workers: WorkersOpt = None,
     scheduler: SchedulerOpt = None,
     label: Annotated[str, typer.Option("--label", help="Name of the /robust group.")] = "main",
@@ -48,7 +50,7 @@ def robust(
         raise DataError("--workers and --scheduler exclude each other")
     p = protocol_of(run, set_)
     opts = rs.RobustOptions(draws=draws, seed=seed, spread=rs.parse_spread(spread), mode=rs.parse_mode(mode),
-                            time_domain=time_domain, time_domain_draws=time_domain_draws, workers=workers,
+                            time_domain=time_domain, time_domain_draws=time_domain_draws, noise=noise, workers=workers,
                             scheduler=scheduler, label=label)
     summary, _ = rs.run_robust(run, p, opts, force=force, progress=rs.Progress(enabled=not as_json),
                                command=f"robust --draws {draws} --seed {seed}" + (f" --spread {spread}" if spread else "")

@@ -377,6 +377,7 @@ class LoopModel:
         feedback; with feedback the TD and feedforward filters, driven by the base reading alone).
     loop_ss : the controller restricted to the states inside the loop (what the payload reading
         reaches), for :func:`reduced_loop_matrices`.
+    modal : :func:`controller_modal` of ``loop_ss`` (the margins' exact evaluation).
     """
 
     name: str
@@ -386,6 +387,7 @@ class LoopModel:
     Kz_grid: np.ndarray | None
     radius: float
     loop_ss: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+    modal: tuple[np.ndarray, np.ndarray, complex] | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -419,6 +421,37 @@ class Problem:
     def names(self) -> tuple[str, ...]:
         return tuple(lp.name for lp in self.loops)
 
+    @property
+    def loop_modal(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The feedback configurations' payload-reading paths in modal form, zero-padded to one
+        size: poles (n_fb, m), residues (n_fb, m), feed-through (n_fb,), for the margins' exact
+        evaluation (:func:`controller_modal`)."""
+        fb = [lp.modal for lp in self.loops if lp.Kz_grid is not None]
+        m = max((x[0].shape[0] for x in fb), default=0)
+        pc = np.zeros((len(fb), m), complex)
+        rc = np.zeros((len(fb), m), complex)
+        dc = np.zeros(len(fb), complex)
+        for j, (p, r, d) in enumerate(fb):
+            pc[j, :p.size], rc[j, :p.size], dc[j] = p, r, d
+        return pc, rc, dc
+
+
+def controller_modal(ss: tuple[np.ndarray, ...], freq_hz: np.ndarray, fs_hz: float) -> tuple[np.ndarray, ...]:
+    """Poles, residues and feed-through of the payload-reading path ``K_z(z)`` of a controller
+    ``(A, B, C, D)`` (its loop block), checked against the state-space response on ``freq_hz``
+    to 1e-8 relative (a defective block is refused)."""
+    A, B, C, D = ss
+    if A.shape[0] == 0:
+        return np.zeros(0, complex), np.zeros(0, complex), complex(D[0, 1])
+    lam, V = np.linalg.eig(A)
+    r = (C[0] @ V) * np.linalg.solve(V, B[:, 1].astype(complex))
+    z = np.exp(2j * np.pi * np.asarray(freq_hz) / fs_hz)
+    K = D[0, 1] + np.sum(r[None, :] / (z[:, None] - lam[None, :]), axis=1)
+    ref = _controller_response(ss, freq_hz, fs_hz)[:, 1]
+    if np.max(np.abs(K - ref)) > 1e-8 * np.max(np.abs(ref)):
+        raise DataError("the controller's feedback block has no accurate modal form (repeated poles)")
+    return lam, r, complex(D[0, 1])
+
 
 def _controller_response(ss, freq_hz: np.ndarray, fs_hz: float) -> np.ndarray:
     from .plant import discrete_freq_response
@@ -449,7 +482,7 @@ def make_problem(
     *,
     freq_hz: np.ndarray,
     resonance_hz: float,
-    n_margin: int = 1000,
+    n_margin: int = 1200,
     hist_step_db: float = 0.1,
     hist_range_db: tuple[float, float] = (-100.0, 50.0),
 ) -> Problem:
@@ -463,7 +496,8 @@ def make_problem(
     uncertainty : the draws' distribution; its mode (if any) is put into the bench.
     freq_hz : the sweep's lines, Hz (below Nyquist).
     resonance_hz : the identified resonance; the nearest line is the metrics' resonance line.
-    n_margin : points of the log margin grid from 1 Hz to 0.999 Nyquist.
+    n_margin : points of the log margin grid from 0.1 Hz to Nyquist (a crossover can sit at
+        Nyquist, where L is real).
     hist_step_db, hist_range_db : bins of the per-line |T| histograms the percentile curves come
         from (values outside land in the end bins).
     """
@@ -473,7 +507,7 @@ def make_problem(
     cfg = with_truth(bench_config(config, m_kg=uncertainty.m_kg, mode=uncertainty.mode), uncertainty.mean,
                      uncertainty.m_kg)
     basis = bench_basis(cfg, uncertainty.m_kg)
-    grid = np.geomspace(1.0, 0.999 * cfg.fs_hz / 2, int(n_margin))
+    grid = np.geomspace(0.1, cfg.fs_hz / 2, int(n_margin))
     loops = [LoopModel("passive", "passive", None, np.zeros((f.size, 2), complex), None, 0.0)]
     for name, kind, ss in configurations:
         if kind == "passive":
@@ -487,7 +521,8 @@ def make_problem(
         rad = float(np.max(np.abs(np.linalg.eigvals(out)))) if out.size else 0.0
         A, B, C, D = ss
         lss = (A[np.ix_(inside, inside)], B[inside], C[:, inside], D) if has_fb else None
-        loops.append(LoopModel(name, kind, ss, K, Kz, rad, lss))
+        modal = controller_modal(lss, grid, cfg.fs_hz) if has_fb else None
+        loops.append(LoopModel(name, kind, ss, K, Kz, rad, lss, modal))
     # the shaker block and the base response: the same for every draw
     A = basis.M0["A"] + np.tensordot(uncertainty.mean, basis.dM["A"], axes=1)
     B = basis.M0["B"] + np.tensordot(uncertainty.mean, basis.dM["B"], axes=1)
@@ -558,8 +593,10 @@ def evaluate_theta(problem: Problem, theta: np.ndarray, *, start: int = 0,
     if fb:
         zg = np.exp(2j * np.pi * problem.grid_hz / b.fs_hz)
         Kz = np.ascontiguousarray(np.stack([loops[i].Kz_grid for i in fb]))
+        pc, rc, dc = problem.loop_modal
         out = np.empty((len(fb), N, 3))
-        uk.loop_margins(mb.mu_p, mb.r_p, mb.du, zg, zg ** -b.delay, Kz, problem.grid_hz, out)
+        uk.loop_margins(mb.mu_p, mb.r_p, mb.du, zg, zg ** -b.delay, Kz, problem.grid_hz, b.fs_hz, b.delay, pc, rc, dc,
+                        out)
         margins[fb] = out
     rho_p = np.max(np.abs(mb.mu_p), axis=1)
     values: dict[str, np.ndarray] = {}
@@ -597,7 +634,9 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float
     den = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, centre - half), min(1.0, centre + half)
+    lo = 0.0 if k == 0 else max(0.0, centre - half)
+    hi = 1.0 if k == n else min(1.0, centre + half)
+    return lo, hi
 
 
 def hist_percentiles(hist: np.ndarray, edges: np.ndarray, q: Sequence[float]) -> np.ndarray:

@@ -107,12 +107,36 @@ def _sign(x):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def loop_margins(mu, r, d, z, zd, Kz, freq_hz, out):  # pragma: no cover - compiled
+def _loop_gain_at(f, fs, delay, mu, r, d, pc, rc, dc):  # pragma: no cover - compiled
+    """``L = -K_z(z) z^-d G_u,p(z)`` of one draw at one frequency, exactly, both factors from
+    their poles and residues (``G = d + sum r / (z - mu)``, ``K_z = d_c + sum r_c / (z - p_c)``)."""
+    w = 2.0 * math.pi * f / fs
+    z = complex(math.cos(w), math.sin(w))
+    zd = complex(math.cos(w * delay), -math.sin(w * delay))
+    P = d + 0j
+    for j in range(mu.shape[0]):
+        P += r[j] / (z - mu[j])
+    K = dc + 0j
+    for j in range(pc.shape[0]):
+        K += rc[j] / (z - pc[j])
+    return -K * zd * P
+
+
+@njit(cache=True)
+def loop_margins(mu, r, d, z, zd, Kz, freq_hz, fs, delay, pc, rc, dc, out):  # pragma: no cover - compiled
     """Gain (dB), phase (deg), modulus margins of ``L = -K_z(z) z^-d G_u,p(z)`` per draw.
 
     mu, r : complex (N, n) poles and residues of the coil->payload path; d : (N,) its feed-through;
-    z, zd : complex (G,) grid points and delays; Kz : complex (n_fb, G); out : (n_fb, N, 3).
-    The rules of :func:`acc_bench.synthesis.loop_margins` (interpolated crossovers).
+    z, zd : complex (G,) grid points and delays; Kz : complex (n_fb, G) the controllers on the
+    grid; pc, rc, dc : complex (n_fb, m), (n_fb, m), (n_fb,) each controller's payload path in
+    modal form (zero-padded residues) for the exact evaluation; out : (n_fb, N, 3).
+
+    The rules of :func:`acc_bench.synthesis.loop_margins` (phase crossovers are sign changes of
+    Im L with Re L < 0, the gain margin the one nearest 0 dB; gain crossovers sign changes of
+    |L| - 1, the phase margin the smallest), but each crossover found on the grid is then
+    located by 24 bisections of the exact L in log frequency (no interpolation error near a
+    sharp mode); the modulus margin min |1 + L| is refined by golden-section search over the
+    two grid intervals beside the grid's minimum.
     """
     N, n = mu.shape
     G = z.shape[0]
@@ -123,6 +147,7 @@ def loop_margins(mu, r, d, z, zd, Kz, freq_hz, out):  # pragma: no cover - compi
             gm = np.inf
             pm = np.inf
             mm2 = np.inf
+            g_mm = 0
             Lp = 0j
             ap2 = 0.0
             for g in range(G):
@@ -136,30 +161,62 @@ def loop_margins(mu, r, d, z, zd, Kz, freq_hz, out):  # pragma: no cover - compi
                 one2 = w.real * w.real + w.imag * w.imag
                 if one2 < mm2:
                     mm2 = one2
+                    g_mm = g
                 a2 = L.real * L.real + L.imag * L.imag
                 if g > 0:
-                    a = Lp.imag
-                    b = L.imag
-                    if _sign(a) != _sign(b) and a != b:
-                        t = a / (a - b)
-                        Lc = Lp + t * (L - Lp)
-                        if Lc.real < 0:
-                            gg = -20.0 * math.log10(abs(Lc))
-                            if abs(gg) < abs(gm):
-                                gm = gg
-                    # sign(|L| - 1) = sign(|L|^2 - 1): the square roots only at a crossover
-                    if _sign(ap2 - 1.0) != _sign(a2 - 1.0):
-                        ma = math.sqrt(ap2) - 1.0
-                        mb = math.sqrt(a2) - 1.0
-                        t = ma / (ma - mb)
-                        q = L / Lp
-                        ph = math.atan2(Lp.imag, Lp.real) + t * math.atan2(q.imag, q.real)
-                        p = math.degrees((ph + two_pi) % two_pi - math.pi)
-                        if abs(p) < abs(pm):
-                            pm = p
+                    ph_x = _sign(Lp.imag) != _sign(L.imag) and Lp.imag != L.imag
+                    g_x = _sign(ap2 - 1.0) != _sign(a2 - 1.0)
+                    for kind in range(2):
+                        if (kind == 0 and not ph_x) or (kind == 1 and not g_x):
+                            continue
+                        lo = math.log(freq_hz[g - 1])
+                        hi = math.log(freq_hz[g])
+                        s_lo = _sign(Lp.imag) if kind == 0 else _sign(ap2 - 1.0)
+                        Lm = L
+                        for _ in range(24):
+                            mid = 0.5 * (lo + hi)
+                            Lm = _loop_gain_at(math.exp(mid), fs, delay, mu[i], r[i], d[i], pc[c], rc[c], dc[c])
+                            v = Lm.imag if kind == 0 else Lm.real * Lm.real + Lm.imag * Lm.imag - 1.0
+                            if _sign(v) == s_lo:
+                                lo = mid
+                            else:
+                                hi = mid
+                        if kind == 0:
+                            if Lm.real < 0:
+                                gg = -20.0 * math.log10(abs(Lm))
+                                if abs(gg) < abs(gm):
+                                    gm = gg
+                        else:
+                            ph = math.atan2(Lm.imag, Lm.real)
+                            p = math.degrees((ph + two_pi) % two_pi - math.pi)
+                            if abs(p) < abs(pm):
+                                pm = p
                 Lp = L
                 ap2 = a2
-            mm = math.sqrt(mm2)
+            # golden-section search of |1 + L|^2 in log f around the grid's minimum
+            lo = math.log(freq_hz[max(g_mm - 1, 0)])
+            hi = math.log(freq_hz[min(g_mm + 1, G - 1)])
+            gr = 0.6180339887498949
+            x1 = hi - gr * (hi - lo)
+            x2 = lo + gr * (hi - lo)
+            w1 = 1.0 + _loop_gain_at(math.exp(x1), fs, delay, mu[i], r[i], d[i], pc[c], rc[c], dc[c])
+            w2 = 1.0 + _loop_gain_at(math.exp(x2), fs, delay, mu[i], r[i], d[i], pc[c], rc[c], dc[c])
+            f1 = w1.real * w1.real + w1.imag * w1.imag
+            f2 = w2.real * w2.real + w2.imag * w2.imag
+            for _ in range(30):
+                if f1 < f2:
+                    hi = x2
+                    x2, f2 = x1, f1
+                    x1 = hi - gr * (hi - lo)
+                    w1 = 1.0 + _loop_gain_at(math.exp(x1), fs, delay, mu[i], r[i], d[i], pc[c], rc[c], dc[c])
+                    f1 = w1.real * w1.real + w1.imag * w1.imag
+                else:
+                    lo = x1
+                    x1, f1 = x2, f2
+                    x2 = lo + gr * (hi - lo)
+                    w2 = 1.0 + _loop_gain_at(math.exp(x2), fs, delay, mu[i], r[i], d[i], pc[c], rc[c], dc[c])
+                    f2 = w2.real * w2.real + w2.imag * w2.imag
+            mm2 = min(mm2, f1, f2)
             out[c, i, 0] = gm
             out[c, i, 1] = pm
-            out[c, i, 2] = mm
+            out[c, i, 2] = math.sqrt(mm2)

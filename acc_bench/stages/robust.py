@@ -486,9 +486,9 @@ def run_robust(path: Path, p: Protocol, opts: RobustOptions, *, force: bool = Fa
 
 def summary_text(summary: dict[str, Any]) -> str:
     """The human table of :func:`summarise`'s object."""
-    head = (f"  {'configuration':<14}{'P(unstable)':>22}{'P(GM < 6 dB)':>22}{'reduction at f_n, dB':>26}"
+    head = (f"  {'configuration':<14}{'P(unstable)':>24}{'P(GM < 6 dB)':>24}{'reduction at f_n, dB':>26}"
             f"{'mean 30-65, dB':>24}{'gain margin, dB':>24}")
-    sub = f"  {'':<14}{'value [95 % CI]':>22}{'value [95 % CI]':>22}" + f"{'5 / 50 / 95 %':>26}" * 1 + \
+    sub = f"  {'':<14}{'value [95 % CI]':>24}{'value [95 % CI]':>24}" + f"{'5 / 50 / 95 %':>26}" * 1 + \
         f"{'5 / 50 / 95 %':>24}" * 2
     lines = [f"{summary['draws']} draws, seed {summary['seed']} (binomial intervals: Wilson score, 95 %)", "", head,
              sub]
@@ -502,7 +502,7 @@ def summary_text(summary: dict[str, Any]) -> str:
         return f"{g(d['p5'])} / {g(d['p50'])} / {g(d['p95'])}"
 
     for name, c in summary["configurations"].items():
-        lines.append(f"  {name:<14}{pr(c['p_unstable']):>22}{pr(c['p_gm_below_6db']):>22}"
+        lines.append(f"  {name:<14}{pr(c['p_unstable']):>24}{pr(c['p_gm_below_6db']):>24}"
                      f"{pc(c['resonance_reduction_db']):>26}{pc(c['mean_30_65_db']):>24}{pc(c['gain_margin_db']):>24}")
         if "time_domain" in c:
             t = c["time_domain"]
