@@ -274,7 +274,8 @@ def judge(kind: str, detail: str, r: dict[str, Any]) -> list[str]:
     bad = []
     allowed = (0, 1, 3) if r["command"] == "evaluate" else (0, 3)
     if r["traceback"] or any("Traceback" in x for x in r["stderr"]):
-        bad.append("traceback: " + (r["traceback"] or "").strip().splitlines()[-1][:200])
+        text = (r["traceback"] or "\n".join(r["stderr"]) or "?").strip()
+        bad.append("traceback: " + text.splitlines()[-1][:200])
     elif r["code"] not in allowed:
         bad.append(f"exit {r['code']}")
     if any(not x.startswith("acc-bench: ") for x in r["stderr"]):
