@@ -127,6 +127,11 @@ class SensorConfig:
     adc_range: float = _param(100.0, key="adc_range", lo=0.0, lo_open=True, unit="m/s^2", doc="input clips at +-range")
     adc_bits: int | None = _param(None, key="adc_bits", lo=4, hi=32, doc="quantisation; omit for none")
     flicker_corner_hz: float | None = _param(None)
+    highpass_hz: float | None = _param(None, key="highpass_hz", lo=0.0, lo_open=True, unit="Hz",
+                                       doc="IEPE coupling high-pass (acc_bench.sim_imperfections); omit for none")
+    mount_hz: float | None = _param(None, key="mount_hz", lo=0.0, lo_open=True, unit="Hz",
+                                    doc="mounting resonance of the accelerometer; omit for none")
+    mount_q: float = _param(30.0, key="mount_q", lo=0.0, lo_open=True, doc="quality factor of the mounting resonance")
 
     def __post_init__(self) -> None:
         if not (isinstance(self.noise_mean, (int, float)) and math.isfinite(self.noise_mean)):
@@ -139,6 +144,9 @@ class SensorConfig:
             raise ProtocolError(f"SensorConfig.adc_bits must be an int in 2-32 or None, got {self.adc_bits!r}")
         if self.flicker_corner_hz is not None:
             _positive("SensorConfig", "flicker_corner_hz", self.flicker_corner_hz)
+        from . import sim_imperfections
+
+        sim_imperfections.check_sensor(self)
 
     @property
     def lsb(self) -> float | None:
@@ -197,6 +205,16 @@ class SimConfig:
     stuck_at_s: float = 0.0
     block_s: float = 0.1
     pace: float = _param(0.0, key="pace", lo=0.0, doc="0: as fast as possible; 1: real time (demos, abort tests)")
+    # a real bench's nonlinear forces (acc_bench.sim_imperfections), off by default
+    nonlinear_k3_n_per_m3: float = _param(0.0, key="nonlinear.k3_n_per_m3", lo=0.0, unit="N/m^3",
+                                          doc="cubic stiffness: spring force k x + k3 x^3")
+    nonlinear_friction_n: float = _param(0.0, key="nonlinear.friction_n", lo=0.0, unit="N",
+                                         doc="Coulomb friction on the relative velocity")
+    nonlinear_friction_smoothing_mps: float = _param(1e-3, key="nonlinear.friction_smoothing_mps", lo=0.0,
+                                                     lo_open=True, unit="m/s", doc="tanh smoothing of the friction")
+    nonlinear_coil_half_stroke_m: float | None = _param(None, key="nonlinear.coil_half_stroke_m", lo=0.0,
+                                                        lo_open=True, unit="m",
+                                                        doc="stroke at which the coil's force factor has halved")
 
     def __post_init__(self) -> None:
         if not isinstance(self.truth, Plant):
@@ -243,6 +261,9 @@ class SimConfig:
         for name in INPUTS:
             sensors.setdefault(name, SensorConfig())
         object.__setattr__(self, "sensors", sensors)
+        from . import sim_imperfections
+
+        sim_imperfections.check(self)
 
     @property
     def block_samples(self) -> int:

@@ -109,7 +109,9 @@ class FitSpec:
 @dataclasses.dataclass(frozen=True)
 class IdentifySpec:
     primary: ExcitationSpec = _f(ExcitationSpec())
-    secondary: ExcitationSpec = _f(ExcitationSpec(kind="random_multisine", amplitude_v=0.2, period_s=2.0))
+    # the odd multisine with detection lines (acc_bench.nonlinearity): the FRF and a nonlinearity check at once
+    secondary: ExcitationSpec = _f(ExcitationSpec(kind="detection_multisine", amplitude_v=0.2, period_s=2.0,
+                                                  n_periods=5, n_realisations=4))
     noise: NoiseSpec = _f(NoiseSpec())
     frf: FrfSpec = _f(FrfSpec())
     fit: FitSpec = _f(FitSpec())

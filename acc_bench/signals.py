@@ -48,10 +48,12 @@ __all__ = [
     "band_limited_random",
     "crest_factor",
     "sweep_duration_s",
+    "detection_multisine",
 ]
 
 ExcitationKind = Literal[
-    "log_sweep", "linear_sweep", "stepped_sine", "schroeder_multisine", "random_multisine", "random"
+    "log_sweep", "linear_sweep", "stepped_sine", "schroeder_multisine", "random_multisine", "random",
+    "detection_multisine",
 ]
 
 
@@ -494,6 +496,63 @@ def random_phase_multisine(
     return _multisine("random_multisine", f_lo_hz, f_hi_hz, fs_hz=fs_hz, period_samples=period_samples,
                       amplitude_v_rms=amplitude_v_rms, n_periods=n_periods,
                       phases_of=lambda n_lines: rng.uniform(0.0, 2 * np.pi, n_lines))
+
+
+def detection_multisine(
+    f_lo_hz: float,
+    f_hi_hz: float,
+    *,
+    fs_hz: float,
+    period_samples: int,
+    amplitude_v_rms: float,
+    n_realisations: int,
+    periods_per_realisation: int,
+    rng: np.random.Generator,
+    group: int = 3,
+) -> Excitation:
+    """Random-phase odd multisine with detection lines, ``n_realisations`` realisations in a row
+    (Pintelon and Schoukens' robust method of the best linear approximation).
+
+    Of the DFT lines ``k`` of one period in ``[f_lo, f_hi]`` only odd ``k`` are excited, and in
+    each group of ``group`` consecutive odd lines one, chosen at random (once, the same for every
+    realisation), is left out: the *odd detection lines*.  Every even line is an *even detection
+    line*.  Odd-degree nonlinear distortion of odd lines falls on odd lines only, even-degree on
+    even lines only.  Each realisation has its own uniform random phases and is played for
+    ``periods_per_realisation`` periods (its first ones carry the transient: the analysis drops
+    them).  Kind ``"detection_multisine"``; ``params`` adds ``odd_detection``, ``even_detection``
+    (line indices), ``n_realisations``, ``periods_per_realisation``; ``n_periods`` is the total.
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise DataError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    M = validate.integer("n_realisations", n_realisations, lo=2)
+    Pr = validate.integer("periods_per_realisation", periods_per_realisation, lo=3)
+    group = validate.integer("group", group, lo=2)
+    base = _multisine("detection_multisine", f_lo_hz, f_hi_hz, fs_hz=fs_hz, period_samples=period_samples,
+                      amplitude_v_rms=amplitude_v_rms, n_periods=1, phases_of=lambda n: np.zeros(n))
+    all_lines = np.asarray(base.params["lines"])
+    odd = all_lines[all_lines % 2 == 1]
+    left_out = [int(rng.choice(odd[i:i + group])) for i in range(0, odd.size - group + 1, group)]
+    excited = np.setdiff1d(odd, left_out)
+    if excited.size < 2:
+        raise DataError(f"detection_multisine: only {excited.size} excited line(s) in [{f_lo_hz:g}, {f_hi_hz:g}] Hz; "
+                        "lengthen the period or widen the band")
+    N = base.period_samples
+    a = base.params["amplitude_v_rms"] * math.sqrt(2.0 / excited.size)
+    blocks, phases_all = [], []
+    for _ in range(M):
+        phases = rng.uniform(0.0, 2 * np.pi, excited.size)
+        spec = np.zeros(N // 2 + 1, dtype=complex)
+        # x[n] = sum_k a cos(2 pi k n / N + phi_k)  <=>  X[k] = (N a / 2) exp(j phi_k)
+        spec[excited] = 0.5 * N * a * np.exp(1j * phases)
+        blocks.append(np.tile(np.fft.irfft(spec, n=N), Pr))
+        phases_all.append(phases.tolist())
+    df = base.fs_hz / N
+    params = dict(base.params, n_periods=M * Pr, lines=excited.tolist(), freqs_hz=(excited * df).tolist(),
+                  amplitudes_v=[a] * excited.size, phases_rad=phases_all, odd_detection=sorted(left_out),
+                  even_detection=all_lines[all_lines % 2 == 0].tolist(), n_realisations=M,
+                  periods_per_realisation=Pr, group=group)
+    return Excitation(signal=np.concatenate(blocks), fs_hz=base.fs_hz, kind="detection_multisine", params=params,
+                      inst_freq_hz=None, period_samples=N, n_periods=M * Pr, band_hz=base.band_hz)
 
 
 def band_limited_random(

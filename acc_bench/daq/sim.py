@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from .. import lti
-from ..bench import SimConfig, acquisition_randomness, discrete_model
+from .. import sim_imperfections
+from ..bench import SimConfig, acquisition_randomness, continuous_model, discrete_model
 from ..errors import BackendError, ProtocolError
 from .base import (
     INPUTS,
@@ -125,7 +126,11 @@ class SimBench:
         u_all = np.column_stack([dac[name] for name in OUTPUTS])
 
         noise, lost = acquisition_randomness(cfg, acq, n_total)
-        sim = lti.LtiSimulator(self._discrete.A, self._discrete.B, self._discrete.C, self._discrete.D)
+        if sim_imperfections.is_nonlinear(cfg):
+            sim: Any = sim_imperfections.NonlinearSimulator(cfg, continuous_model(cfg))
+        else:
+            sim = lti.LtiSimulator(self._discrete.A, self._discrete.B, self._discrete.C, self._discrete.D)
+        sensor_dyn = sim_imperfections.SensorDynamics(cfg, INPUTS)
         d = int(cfg.io_delay_samples)
         pending = np.zeros((d, 2))
         channels = {name: np.empty(n_total) for name in INPUTS}
@@ -148,7 +153,7 @@ class SimBench:
             y = sim.run(u_eff)
             for j, name in enumerate(INPUTS):
                 sc = cfg.sensors[name]
-                x = y[:, j] + sc.noise_mean + noise[name][done:stop]
+                x = sensor_dyn.apply(name, y[:, j]) + sc.noise_mean + noise[name][done:stop]
                 if cfg.stuck_sensor == name and stop > k_stuck:
                     i0 = max(k_stuck - done, 0)
                     if stuck_value is None:

@@ -95,6 +95,11 @@ def build_excitation(cfg: ExcitationSpec, fs_hz: float, rng: np.random.Generator
                                                amplitude_v_rms=cfg.amplitude_v, n_periods=cfg.n_periods)
         return signals.random_phase_multisine(cfg.f_start_hz, cfg.f_stop_hz, **common, period_samples=period,
                                               amplitude_v_rms=cfg.amplitude_v, n_periods=cfg.n_periods, rng=rng)
+    if cfg.kind == "detection_multisine":  # odd multisine with detection lines, acc_bench.nonlinearity
+        return signals.detection_multisine(cfg.f_start_hz, cfg.f_stop_hz, **common,
+                                           period_samples=int(round((cfg.period_s or 2.0) * fs_hz)),
+                                           amplitude_v_rms=cfg.amplitude_v, n_realisations=cfg.n_realisations,
+                                           periods_per_realisation=cfg.n_periods, rng=rng)
     if cfg.kind == "random":
         return signals.band_limited_random(cfg.f_start_hz, cfg.f_stop_hz, **common,
                                            duration_s=cfg.duration_s or 30.0, rms_v=cfg.amplitude_v, rng=rng)
@@ -189,6 +194,12 @@ def estimate_frf(path: Path, p: Protocol, channel: str, *, estimator: str | None
     est = estimator or p.identify.frf.estimator
     # the lines the drive excited (the fit picks its own band from them)
     band = tuple(meta.get("band_hz") or p.identify.fit.band_hz)
+    if meta.get("kind") == "detection_multisine":
+        from ..nonlinearity import analyse_excitation
+
+        bla = analyse_excitation(x, y, acq.fs_hz, meta).bla  # the best linear approximation
+        flagged, n_clipped = _flagged_lines(bla.freq_hz, acq, None, period, 0)
+        return StoredFrf(label=channel, frf=bla, flagged=flagged, source=group, n_clipped_samples=n_clipped)
     if est == "periodic":
         if period is None:
             raise DataError(f"{group}: the periodic estimator needs a periodic excitation, got {meta.get('kind')!r}")
@@ -330,6 +341,9 @@ def analyse(path: Path, p: Protocol, *, force: bool, command: str = "identify") 
     """FRFs, fit and noise from the stored acquisitions, written in two transactions."""
     write_frfs(path, [estimate_frf(path, p, ch) for ch in ("primary", "secondary")], force=force,
                command=f"{command} [frf]")
+    from ..store import nonlinearity as store_nl
+
+    store_nl.analyse_and_write(path, command=f"{command} [nonlinearity]")
     fit = fit_plant(path, p)
     noise, noise_group = characterise_noise(path, p)
     sources = lineage.fingerprints(path, lineage.SOURCES["fit/plant"][0])
@@ -351,6 +365,9 @@ def summary(path: Path) -> dict[str, Any]:
         adequacy = dict(fit.adequacy)
         out["model_selection"] = adequacy.pop("selection", None)
         out["adequacy"] = _plain(adequacy)
+    from ..store import nonlinearity as store_nl
+
+    out["nonlinearity"] = _plain(store_nl.summary(path))
     noise_all = {ch: store_noise.read_noise(path, ch).stats for ch in store_acq.INPUT_CHANNELS
                  if store_noise.has_noise(path, ch)}
     if "payload_acc" in noise_all:
