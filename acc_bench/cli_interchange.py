@@ -65,16 +65,18 @@ class ExportFormat(str, enum.Enum):
     mat = "mat"
     csv = "csv"
     json = "json"
+    c = "c"
 
 
 def export(
     run: Annotated[Path, typer.Argument(help="Run file (HDF5).")],
-    format_: Annotated[ExportFormat, typer.Option("--format", help="uff, mat, csv (a folder) or json.")],
+    format_: Annotated[ExportFormat, typer.Option("--format", help="uff, mat, csv (a folder), json, or c (a folder: "
+                                                                  "the controller as C99).")],
     out: Annotated[Path, typer.Option("-o", "--out", help="File to write (a folder for csv and c).")],
     as_json: JsonOpt = False,
 ) -> None:
     """Export FRFs, fit, noise, designs and metrics for other tools, or the controller as C99."""
     from .stages import export as exp
 
-    s = exp.run_export(run, format_.value, out)
+    s = exp.run_export_c(run, out) if format_ is ExportFormat.c else exp.run_export(run, format_.value, out)
     emit(s, as_json, f"{run} -> {format_.value}: " + ", ".join(s["files"]))

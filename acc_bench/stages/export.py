@@ -352,3 +352,31 @@ def load_run(path: str | Path) -> LoadedRun:
     return LoadedRun(path=path, acqs=c.acqs, frfs=frfs, frd={k: r.to_frd() for k, r in frfs.items()},
                      fit=store_fit.read_fit(path) if c.fit is not None else None, noise=c.noise, design=c.design,
                      controllers=ctrls, metrics=c.metrics)
+
+
+# ----------------------------------------------------------------------------- C99
+def run_export_c(run: Path, out: Path, *, observer: str = "kalman", mode: str = "acc",
+                 n_samples: int | None = None) -> dict[str, Any]:
+    """The run's designed controller as C99 in the folder ``out`` (:mod:`acc_bench.codegen.c_controller`),
+    with test vectors from a closed-loop run of the reference kernel on the run's bench ([sim]) or,
+    for a run without one (an import), on the identified plant."""
+    from .. import protocol as P
+    from ..bench import SimConfig
+    from ..codegen import c_controller as cc
+    from ..controller import ACCController
+
+    if out.exists() and not out.is_dir():
+        raise DataError(f"export: {out} is a file; --format c writes a folder")
+    design = store_design.read_design(run)
+    stored = json.loads(rf.read_attrs(run, "protocol").get("overrides", "[]"))
+    p = P.loads(rf.read_text(run, "protocol"), where=f"{run}:/protocol", overrides=stored)
+    ctl = ACCController(design, observer=observer, mode=mode, td_enabled=p.design.td_enabled,  # type: ignore[arg-type]
+                        u_max_v=p.evaluate.u_max_v)
+    config = p.sim if p.sim is not None else SimConfig(
+        truth=design.plant, fs_hz=design.fs_hz, io_delay_samples=int(round(p.bench.io_delay_samples or 0)))
+    n = max(cc.MIN_VECTORS, int(n_samples or 2 * design.fs_hz))
+    vectors = cc.test_vectors(ctl, config, n_samples=n, amplitude_v=p.evaluate.sweep.amplitude_v,
+                              seed=p.sim.seed if p.sim else 0)
+    files = cc.generate(ctl, out, vectors=vectors)
+    return {"run": str(run), "format": "c", "files": [str(x) for x in files], "observer": observer, "mode": mode,
+            "n_vectors": int(vectors.shape[0]), "max_command_v": float(np.max(np.abs(vectors[:, 2])))}

@@ -1,0 +1,1 @@
+"""Code generation: the designed controller for real-time targets (:mod:`.c_controller`)."""

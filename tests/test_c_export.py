@@ -1,0 +1,93 @@
+"""acc-bench export --format c: the generated C99 controller, compiled with the system compiler
+(``cc -std=c99 -Wall -Werror``), replays the Python reference kernel's closed-loop test vectors
+to within 1e-9 of the largest command, for every observer, mode, TD setting, feed-through and
+observer input the kernel supports (saturation included: the sweeps drive the coil to its limit)."""
+
+from __future__ import annotations
+
+import ctypes
+import itertools
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from acc_bench import synthesis as S
+from acc_bench.bench import SimConfig
+from acc_bench.cli import main
+from acc_bench.codegen import c_controller as cc
+from acc_bench.constants import paper
+from acc_bench.controller import ACCController
+from acc_bench.plant import Plant
+
+GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden_run.h5"
+PLANT = Plant(0.76, 3.74e4, 9.5, 4.5)
+FS = 5000.0
+CC = shutil.which("cc")
+pytestmark = pytest.mark.skipif(CC is None, reason="no system C compiler (cc)")
+
+
+def _combos():
+    """Distinct configurations: the feedforward-only kernel does not depend on the observer."""
+    out = [("kalman", "feedforward", td, "feedback", "current") for td in (True, False)]
+    for obs, oi, ft in itertools.product(("kalman", "luenberger"), ("feedback", "full"), ("current", "previous")):
+        out += [(obs, "acc", td, oi, ft) for td in (True, False)] + [(obs, "feedback", False, oi, ft)]
+    return out
+
+
+@pytest.fixture(scope="module")
+def designs():
+    return {(oi, ft): S.design_from_plant(PLANT, fs_hz=FS, R=paper().noise_var, q=paper().kalman_q,
+                                          observer_input=oi, feedthrough=ft)
+            for oi, ft in itertools.product(("feedback", "full"), ("current", "previous"))}
+
+
+def _build(folder: Path, target: str = "test") -> subprocess.CompletedProcess:
+    return subprocess.run(["make", "-s", "-C", str(folder), target, f"CC={CC}"], capture_output=True, text=True,
+                          timeout=120)
+
+
+@pytest.mark.parametrize("observer,mode,td,oi,ft", _combos(),
+                         ids=lambda v: str(v) if not isinstance(v, bool) else ("td" if v else "no_td"))
+def test_c_kernel_equals_python_kernel(designs, tmp_path, observer, mode, td, oi, ft):
+    bench = SimConfig(truth=PLANT, fs_hz=FS, io_delay_samples=1)
+    free = ACCController(designs[(oi, ft)], observer=observer, mode=mode, td_enabled=td)
+    peak = np.max(np.abs(cc.test_vectors(free, bench, n_samples=cc.MIN_VECTORS, amplitude_v=1.0, seed=4)[:, 2]))
+    # a limit at 60 % of the unsaturated peak: the saturated branches run too
+    ctl = ACCController(designs[(oi, ft)], observer=observer, mode=mode, td_enabled=td, u_max_v=0.6 * peak)
+    vec = cc.test_vectors(ctl, bench, n_samples=cc.MIN_VECTORS, amplitude_v=1.0, seed=4)
+    assert vec.shape == (cc.MIN_VECTORS, 3)
+    files = cc.generate(ctl, tmp_path, vectors=vec)
+    src = (tmp_path / "acc_controller.c").read_text()
+    assert "malloc" not in src and [ln for ln in src.splitlines() if ln.startswith("#include")] == [
+        "#include <math.h>", '#include "acc_controller.h"']
+    r = _build(tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert np.sum(np.abs(vec[:, 2]) == ctl.u_max_v) > 10  # saturated samples
+    # the library as the emulator loads it: the same numbers, sample by sample
+    assert _build(tmp_path, "lib").returncode == 0
+    lib = ctypes.CDLL(str(tmp_path / "libacc_controller.so"))
+    lib.acc_step.restype = ctypes.c_double
+    lib.acc_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double]
+    state = ctypes.create_string_buffer(8 * 64)
+    lib.acc_init(state)
+    u = np.array([lib.acc_step(state, a, b) for a, b in vec[:, :2]])
+    tol = cc.TOL_REL * np.max(np.abs(vec[:, 2]))
+    assert np.max(np.abs(u - vec[:, 2])) <= tol
+    assert len(files) == 5
+
+
+def test_cli_export_c_from_a_run_file(tmp_path):
+    run = tmp_path / "golden.h5"
+    shutil.copyfile(GOLDEN, run)
+    out = tmp_path / "c"
+    assert main(["export", str(run), "--format", "c", "-o", str(out)]) == 0
+    head = (out / "test_vectors.csv").read_text().splitlines()
+    assert head[0] == "base_acc_mps2,payload_acc_mps2,coil_v" and len(head) - 1 >= 10_000
+    h = (out / "acc_controller.h").read_text()
+    assert "typedef struct acc_state {" in h and "void acc_init(acc_state *s);" in h
+    assert "double acc_step(acc_state *s, double base_acc_mps2, double payload_acc_mps2);" in h
+    r = _build(out)
+    assert r.returncode == 0 and "max |C - Python|" in r.stdout, r.stdout + r.stderr
