@@ -76,6 +76,8 @@ def overview(run: Path) -> dict[str, Any]:
         out["design"]["stability"] = d.get("stability", [])
     evals = {}
     for g in rf.list_groups(run, "eval") if rf.has_group(run, "eval") else []:
+        if "configurations" not in rf.read_attrs(run, f"eval/{g}"):  # /eval/estimator_study is not one
+            continue
         e = store_eval.read_evaluation(run, f"eval/{g}")
         evals[g] = {"model_error": e.model_error, "noise": e.noise, "resonance_hz": e.resonance_hz,
                     "metrics": {m.name: {"reduction_resonance_db": m.reduction_resonance_db,

@@ -2,8 +2,9 @@
 
 The page is built from :class:`Section` blocks (a title, paragraphs, tables and figures) so that
 what it says comes from the run file's stored records; this module formats, it does not compute.
-It is written to read well at a laptop's width: a single column of at most 1100 px, figures
-scaled to the column, wide tables scrolling inside their own box, long identifiers wrapping.
+It is written to read well at a laptop's width and on paper: a single column of at most 1100 px,
+figures scaled to the column, tables that fit the column at 1024 px and on an A4 page (headers
+wrap, wide tables are split in two), long identifiers wrapping.
 """
 
 from __future__ import annotations
@@ -36,7 +37,8 @@ p, li { max-width: 80ch; overflow-wrap: anywhere; }
 .subtitle { color: var(--muted); margin: 0 0 16px; }
 .table-wrap { overflow-x: auto; margin: 8px 0 16px; border: 1px solid var(--line); border-radius: 4px; }
 table { border-collapse: collapse; width: 100%; font-size: 14px; }
-th, td { padding: 5px 10px; border-bottom: 1px solid var(--line); text-align: right; white-space: nowrap; }
+th, td { padding: 5px 8px; border-bottom: 1px solid var(--line); text-align: right; white-space: nowrap; }
+th { white-space: normal; vertical-align: bottom; }
 th:first-child, td:first-child { text-align: left; }
 td.text, th.text { text-align: left; white-space: normal; overflow-wrap: anywhere; }
 thead th { background: var(--bg-alt); font-weight: 600; }
@@ -49,6 +51,14 @@ figcaption { color: var(--muted); font-size: 13px; margin-top: 4px; max-width: 9
 nav ul { padding-left: 18px; columns: 2; max-width: 600px; }
 footer { color: var(--muted); font-size: 13px; margin-top: 40px; }
 code { font-size: 13px; overflow-wrap: anywhere; }
+@media print {
+  main { max-width: none; padding: 0; }
+  nav { display: none; }
+  .table-wrap { overflow: visible; border: none; }
+  table { font-size: 10.5px; }
+  th, td { padding: 3px 5px; }
+  figure { break-inside: avoid; }
+}
 """
 
 
@@ -222,16 +232,31 @@ def write_evaluation_report(path: Path, p: Protocol, evaluation: Evaluation, che
                          f"{fmt(ci[0], '.6g')} .. {fmt(ci[1], '.6g')}", fmt(t, ".6g") if t is not None else "-"])
         fit = s.get("fit", {})
         figs = ident.write_figures(path, p, outdir)
-        captions = {"frf_primary.png": "Primary channel FRF (base to payload acceleration) with the joint fit, its 95 % band and the coherence.",
-                    "frf_secondary.png": "Secondary channel FRF (coil volts to payload acceleration) with the fit and coherence.",
+        captions = {"frf_primary.png": "Primary channel FRF (base to payload acceleration) with the joint fit, its 95 % band, "
+                                       "the coherence and the normalised residuals (H - fit) / σ, which a good fit keeps "
+                                       "within ±2 about 95 % of the time.",
+                    "frf_secondary.png": "Secondary channel FRF (coil volts to payload acceleration) with the fit, the "
+                                         "coherence and the normalised residuals.",
                     "noise_base_acc.png": "Base accelerometer noise: record, histogram with the fitted normal, PSD.",
                     "noise_payload_acc.png": "Payload accelerometer noise: record, histogram with the fitted normal, PSD; R for the Kalman filter."}
+        captions["noise_base_acc.png"] = "Base accelerometer noise: the whole record, histogram with the fitted normal, PSD."
+        captions["noise_payload_acc.png"] = ("Payload accelerometer noise: the whole record, histogram with the fitted "
+                                             "normal, PSD; R for the Kalman filter.")
+        fitres = store_fit.read_fit(path)
+        corr_blocks: list[Any] = []
+        if fitres.correlation is not None:
+            names = [_PARAM_LABELS.get(n, n) for n in fitres.names]
+            corr_blocks.append(Table(["parameter"] + names,
+                                     [[names[i]] + [fmt(fitres.correlation[i, j], ".3f") for j in range(len(names))]
+                                      for i in range(len(names))],
+                                     caption="Correlation of the fitted parameters (/fit/plant/correlation): "
+                                             "|r| near 1 means the data tell the two apart poorly."))
         sections.append(Section("Identification", paragraphs=[
             f"Joint weighted fit of both channels ({fit.get('n_lines_used')} lines, reduced chi-square "
             f"{fmt(fit.get('chi2_red'), '.3g')}, expected {fmt(fit.get('chi2_red_expected'), '.3g')} for weights "
             f"estimated from the periods); m = {p.bench.m_kg:g} kg known. Intervals are 95 %."],
             blocks=[Table(["quantity", "value", "std. error", "95 % interval", "truth (simulated bench)"], rows)]
-            + [Figure(f, captions.get(f.name, f.name)) for f in figs]))
+            + corr_blocks + [Figure(f, captions.get(f.name, f.name)) for f in figs]))
 
     # --- designs
     ds = design_summary(design)
@@ -256,29 +281,22 @@ def write_evaluation_report(path: Path, p: Protocol, evaluation: Evaluation, che
     fig = plots_eval.plot_metrics(evaluation)
     fme = outdir / "metrics.png"
     fig.savefig(fme, dpi=110)
-    mrows = []
-    for m in evaluation.metrics:
-        mrows.append([configuration_label(m.name), fmt(m.T_resonance_db, ".1f"), fmt(m.reduction_resonance_db, ".1f"),
-                      fmt(m.mean_db_30_65, ".1f"), fmt(m.mean_db_10_100, ".1f"), fmt(m.rms_reduction_db, ".1f"),
-                      f"{fmt(m.peak_db, '.1f')} @ {fmt(m.peak_hz, '.1f')}", fmt(m.gain_margin_db, ".1f"),
-                      fmt(m.phase_margin_deg, ".1f"), fmt(m.agreement_max_db, ".2f")])
     csv_path = write_metrics_csv(outdir / "metrics.csv", evaluation)
     blocks: list[Any] = [
-        Figure(ftr, "Closed-loop transmissibility measured by the sweep (solid) and predicted from the designs and "
-                      "the true bench (dashed), with the coherence of the measurement."),
-        Table(["configuration", "T at f_n [dB]", "reduction [dB]", "mean 30-65 Hz [dB]", "mean 10-100 Hz [dB]",
-                 "RMS reduction [dB]", "peak [dB @ Hz]", "gain margin [dB]", "phase margin [deg]",
-                 "measured - predicted, max [dB]"], mrows,
-                caption=f"Metrics per configuration (also in {csv_path.name}). 'measured - predicted' is over "
-                        "10-100 Hz where the coherence exceeds 0.95."),
-        Figure(fme, "Resonance reduction against passive and mean transmissibility per band."),
+        Figure(ftr, "Closed-loop transmissibility measured by the sweep (solid, with its ±2σ band) and predicted "
+                    "from the designs and the true bench (dashed, drawn on top); measured minus predicted with the "
+                    "measurement's ±1σ band; the coherence of the measurement."),
+        *metrics_tables(evaluation.metrics, csv_name=csv_path.name,
+                        saturated={r.name: r.sweep.record.n_saturated for r in evaluation.results}),
+        Figure(fme, f"Resonance reduction against passive at {evaluation.metrics[0].resonance_hz:.2f} Hz (the measured "
+                    f"line nearest the identified f_n = {evaluation.resonance_hz:.2f} Hz) and mean transmissibility "
+                    "per band."),
+        verdicts_block(checks),
     ]
-    if checks:
-        blocks.append(Table(["configuration", "metric", "value", "threshold", "result"],
-                              [[configuration_label(c.configuration), c.metric, fmt(c.value, ".2f"), f"{c.kind} {fmt(c.limit, '.2f')}",
-                                "pass" if c.passed else "fail"]
-                               for c in checks], caption="Pass/fail thresholds from the protocol."))
     sections.append(Section("Closed-loop transmissibility", blocks=blocks))
+
+    sections.append(_loops_section(p, design, outdir))
+    sections.extend(_other_evaluations(path, current=f"eval/{opts.group}"))
 
     if study is not None:
         fig = plots_eval.plot_estimator_study(study)
@@ -299,3 +317,87 @@ def write_evaluation_report(path: Path, p: Protocol, evaluation: Evaluation, che
     out.write_text(page, encoding="utf-8")
     return out
 
+
+
+_PARAM_LABELS = {"k_n_per_m": "k", "c_ns_per_m": "c", "ku_n_per_v": "k_u", "m_kg": "m"}
+
+
+def metrics_tables(ms: Sequence[Any], *, csv_name: str = "", saturated: dict[str, int] | None = None) -> list[Table]:
+    """The metrics in two tables that fit a 1024 px column and an A4 page: the transmissibility
+    numbers, then the loop's margins, the agreement with the prediction and the coil's saturation."""
+    from .plots.evaluate import configuration_label
+
+    t1 = [[configuration_label(m.name), fmt(m.T_resonance_db, ".1f"), fmt(m.reduction_resonance_db, ".1f"),
+           fmt(m.mean_db_30_65, ".1f"), fmt(m.mean_db_10_100, ".1f"), fmt(m.rms_reduction_db, ".1f"),
+           f"{fmt(m.peak_db, '.1f')} @ {fmt(m.peak_hz, '.1f')}"] for m in ms]
+    t2 = [[configuration_label(m.name), fmt(m.gain_margin_db, ".1f"), fmt(m.phase_margin_deg, ".1f"),
+           fmt(m.agreement_max_db, ".2f"), str((saturated or {}).get(m.name, "-"))] for m in ms]
+    cap = f" (also in {csv_name})" if csv_name else ""
+    return [Table(["configuration", "T at f_n [dB]", "reduction [dB]", "mean 30-65 Hz [dB]", "mean 10-100 Hz [dB]",
+                   "RMS reduction [dB]", "peak [dB @ Hz]"], t1, text_cols=(0,),
+                  caption=f"Transmissibility metrics per configuration{cap}."),
+            Table(["configuration", "gain margin [dB]", "phase margin [deg]", "measured − predicted, max [dB]",
+                   "coil saturated [samples]"], t2, text_cols=(0,),
+                  caption="Loop margins on the bench, the largest difference between measurement and prediction "
+                          "over 10-100 Hz where the coherence exceeds 0.95, and the samples the coil spent at its limit.")]
+
+
+def verdicts_block(checks: Sequence[Any]) -> Table | str:
+    """The threshold verdicts as a table, or a note that the protocol sets none."""
+    from .plots.evaluate import configuration_label
+
+    if not checks:
+        return "The protocol sets no pass/fail thresholds ([evaluate.thresholds]); no verdicts."
+    n_pass = sum(c.passed for c in checks)
+    return Table(["configuration", "metric", "value", "threshold", "verdict"],
+                 [[configuration_label(c.configuration), c.metric, fmt(c.value, ".2f"), f"{c.kind} {fmt(c.limit, '.2f')}",
+                   "pass" if c.passed else "fail"] for c in checks], text_cols=(0, 1),
+                 caption=f"Pass/fail thresholds from the protocol: {n_pass} of {len(checks)} pass.")
+
+
+def _loops_section(p: "Protocol", design: Any, outdir: Path) -> Section:
+    """Nyquist, |S| and |T|, and the pole-zero maps of the designed loops on the bench."""
+    from . import metrics as metrics_mod
+    from .loop_views import loop_views
+    from .plots import loop as plots_loop
+
+    configs = metrics_mod.configurations((design,), kinds=tuple(p.evaluate.configurations), u_max_v=p.evaluate.u_max_v,
+                                         td_enabled=p.design.td_enabled)
+    views = loop_views(p.sim, configs)
+    paths = []
+    for name, fig in (("nyquist.png", plots_loop.plot_nyquist(views)), ("sensitivity.png", plots_loop.plot_sensitivity(views)),
+                      ("pole_zero.png", plots_loop.plot_pole_zero(views, fs_hz=p.sim.fs_hz))):
+        fig.savefig(outdir / name, dpi=100)
+        paths.append(outdir / name)
+    return Section("Feedback loops", paragraphs=[
+        "The stored design's loops on the simulated bench, broken at the coil input (L = -K z^-d G, negative "
+        "feedback): the Nyquist curve with the gain, phase and modulus margins marked, the sensitivity and the "
+        "complementary sensitivity, and each closed loop's poles with its shaker-to-payload zeros."],
+        blocks=[Figure(paths[0], "Nyquist of each feedback loop near -1: gain margin (circle), phase margin (square), "
+                                 "modulus margin (the circle about -1)."),
+                Figure(paths[1], "Sensitivity |S| = |1/(1+L)| (its peak is 1/modulus margin) and complementary "
+                                 "sensitivity |T| = |L/(1+L)|."),
+                Figure(paths[2], "Poles (x) and zeros (o) of each closed loop in the z-plane, with a view near z = 1.")])
+
+
+def _other_evaluations(path: Path, *, current: str) -> list[Section]:
+    """A section per evaluation stored in the run file other than ``current``, with its verdicts."""
+    from .store import evaluation as store_eval
+    from .store import runfile as rf
+
+    if not rf.has_group(path, "eval"):
+        return []
+    out = []
+    for g in rf.list_groups(path, "eval"):
+        group = f"eval/{g}"
+        if group == current or "configurations" not in rf.read_attrs(path, group):  # e.g. /eval/estimator_study
+            continue
+        e = store_eval.read_evaluation(path, group)
+        what = (f"designs on a model with k and c scaled by {1 - e.model_error:g}" if e.model_error else
+                "designs on the identified model")
+        out.append(Section(f"Evaluation /{group}", paragraphs=[
+            f"Stored in the same run file: {what}, {'with' if e.noise else 'without'} sensor noise, backend "
+            f"{e.backend}; resonance of the identified model {e.resonance_hz:.2f} Hz."],
+            blocks=[*metrics_tables(e.metrics, saturated={c.name: c.n_saturated for c in e.configurations}),
+                    verdicts_block(e.thresholds)]))
+    return out

@@ -91,3 +91,51 @@ def test_cli_export_c_from_a_run_file(tmp_path):
     assert "double acc_step(acc_state *s, double base_acc_mps2, double payload_acc_mps2);" in h
     r = _build(out)
     assert r.returncode == 0 and "max |C - Python|" in r.stdout, r.stdout + r.stderr
+
+
+# ----------------------------------------------------------------------------- in the emulator's loop
+def _emulator(key_file: Path, c_kernel: bool):
+    import os
+    import re
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=str(GOLDEN.parents[1]), ACC_BENCH_EMULATOR_C_CONTROLLER="1" if c_kernel else "0")
+    proc = subprocess.Popen([sys.executable, "-m", "acc_bench.cli", "target-emulator", "--port", "0", "--protocol",
+                             str(GOLDEN.parents[1] / "protocols" / "paper_bench.toml"), "--set", "bench.fs_hz=1000.0",
+                             "--key-file", str(key_file)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env)
+    line = proc.stdout.readline()
+    m = re.search(r"udp://127\.0\.0\.1:(\d+)", line)
+    if not m:
+        proc.kill()
+        raise AssertionError(f"emulator did not start: {line!r} {proc.stderr.read()}")
+    return proc, int(m.group(1))
+
+
+def test_evaluate_over_udp_with_the_c_controller_matches_python(tmp_path, capsys):
+    """The emulated target stepping the exported C kernel (ctypes) in its loop gives the metrics of
+    the one stepping the Python kernel (same plant, same noise draws) within 0.1 dB."""
+    import json
+
+    key = tmp_path / "target.key"
+    assert main(["target-emulator", "--generate-key", str(key)]) == 0
+    run = tmp_path / "golden.h5"
+    shutil.copyfile(GOLDEN, run)
+    sweep = ["--set", "evaluate.sweep.period_s=2.0", "--set", "evaluate.sweep.n_periods=5",
+             "--set", "evaluate.configurations=['passive', 'proposed']", "--set", f'bench.daq_options.key_file="{key}"',
+             "--json", "--force"]
+    metrics = {}
+    for c_kernel in (True, False):
+        proc, port = _emulator(key, c_kernel)
+        try:
+            capsys.readouterr()
+            assert main(["evaluate", str(run), "--label", f"c_{c_kernel}", "--daq", f"udp://127.0.0.1:{port}",
+                         *sweep]) == 0
+            metrics[c_kernel] = json.loads(capsys.readouterr().out)["metrics"]["proposed"]
+        finally:
+            proc.terminate()
+            proc.wait(timeout=10)
+        assert ("target-emulator: C controller" in proc.stderr.read()) == c_kernel
+    for key_ in ("reduction_resonance_db", "T_resonance_db", "mean_db_30_65", "mean_db_10_100"):
+        assert abs(metrics[True][key_] - metrics[False][key_]) < 0.1, key_
+    assert metrics[True]["reduction_resonance_db"] > 20

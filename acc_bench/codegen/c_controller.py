@@ -350,10 +350,8 @@ def test_vectors(ctl: ACCController, config: Any, *, n_samples: int, amplitude_v
     return np.column_stack([rec.base_acc_mps2, rec.payload_acc_mps2, u])
 
 
-def generate(ctl: ACCController, out: Path, *, vectors: np.ndarray) -> list[Path]:
-    """Write the header, source, test vectors, harness and Makefile into the folder ``out``."""
-    if vectors.ndim != 2 or vectors.shape[1] != 3 or vectors.shape[0] < MIN_VECTORS:
-        raise DesignError(f"C export: need at least {MIN_VECTORS} test vectors of 3 columns, got {vectors.shape}")
+def write_sources(ctl: ACCController, out: Path) -> list[Path]:
+    """Write ``acc_controller.h``, ``acc_controller.c``, the harness and the Makefile into ``out``."""
     c = coefficients(ctl)
     out.mkdir(parents=True, exist_ok=True)
     files = {
@@ -366,6 +364,19 @@ def generate(ctl: ACCController, out: Path, *, vectors: np.ndarray) -> list[Path
     for name, text in files.items():
         (out / name).write_text(text)
         written.append(out / name)
+    return written
+
+
+def state_doubles(ctl: ACCController) -> int:
+    """The size of ``acc_state`` in doubles (it holds doubles only: no padding)."""
+    return 6 + 2 * max(coefficients(ctl)["nf"], 1)
+
+
+def generate(ctl: ACCController, out: Path, *, vectors: np.ndarray) -> list[Path]:
+    """Write the header, source, test vectors, harness and Makefile into the folder ``out``."""
+    if vectors.ndim != 2 or vectors.shape[1] != 3 or vectors.shape[0] < MIN_VECTORS:
+        raise DesignError(f"C export: need at least {MIN_VECTORS} test vectors of 3 columns, got {vectors.shape}")
+    written = write_sources(ctl, out)
     with open(out / "test_vectors.csv", "w") as fh:
         fh.write("base_acc_mps2,payload_acc_mps2,coil_v\n")
         for row in vectors:

@@ -38,3 +38,8 @@ def stacked_axes(ax: Sequence["Axes"] | None, n: int, figsize: tuple[float, floa
     if len(axes) != n:
         raise ValueError(f"ax must be a sequence of {n} Axes, got {len(axes)}")
     return axes[0].figure, axes
+
+
+def pretty_unit(unit: str) -> str:
+    """A stored unit string for a figure: ``"(m/s^2)^2/Hz"`` -> ``"(m/s²)²/Hz"`` (one notation everywhere)."""
+    return str(unit).replace("^2", "²").replace("^-1", "⁻¹")

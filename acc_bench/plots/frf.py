@@ -27,6 +27,7 @@ def plot_frf(
     fit_label: str = "fit",
     h_unit: str | None = None,
     show_sigma: bool = True,
+    fit_at_lines: np.ndarray | None = None,
     ax: Sequence["Axes"] | None = None,
 ) -> "Figure":
     """Magnitude (dB), phase (deg) and coherence of an FRF, with an optional fitted model.
@@ -47,13 +48,19 @@ def plot_frf(
     fit_label : legend entry of the model.
     h_unit : unit of H for the axis label; default ``frf.meta["h_unit"]``.
     show_sigma : draw the measurement's 2-sigma magnitude band.
-    ax : three Axes (magnitude, phase, coherence); None for a new figure.
+    fit_at_lines : (n_lines,) complex model on ``frf.freq_hz``: adds a fourth panel of the
+        normalised residuals ``Re, Im (H - H_fit) / sigma`` of the emphasised lines, with the
+        +-2 lines a good fit stays within about 95 % of the time (the fit's band is too narrow
+        to see on the magnitude plot at this accuracy; its residuals are not).
+    ax : three Axes (magnitude, phase, coherence), four with ``fit_at_lines``; None for a new figure.
 
     Returns
     -------
     matplotlib.figure.Figure
     """
-    fig, (ax_m, ax_p, ax_c) = stacked_axes(ax, 3, (8.0, 7.5), sharex=True, height_ratios=(3, 2, 1.3))
+    n_ax = 3 if fit_at_lines is None else 4
+    fig, axes = stacked_axes(ax, n_ax, (8.0, 7.5 if n_ax == 3 else 9.0), sharex=True, height_ratios=(3, 2, 1.3, 1.6))
+    ax_m, ax_p, ax_c = axes[:3]
     f = frf.freq_hz
     pos = f > 0  # log frequency axis: the DC line is not drawn
     use = np.asarray(frf.excited if mask is None else mask, dtype=bool) & pos
@@ -88,19 +95,29 @@ def plot_frf(
             ax_m.fill_between(f_fit[keep], db(b_lo[keep]), db(b_hi[keep]), color="C3", alpha=0.2, lw=0,
                               label=f"{fit_label} band")
 
-    for a in (ax_m, ax_p, ax_c):
+    if fit_at_lines is not None:
+        ax_r = axes[3]
+        z = (frf.H - np.asarray(fit_at_lines)) / np.where(frf.sigma > 0, frf.sigma, np.nan)
+        ax_r.plot(f[use], z.real[use], ".", ms=2.5, color="C0", label="Re")
+        ax_r.plot(f[use], z.imag[use], ".", ms=2.5, color="C1", label="Im")
+        for y in (-2.0, 2.0):
+            ax_r.axhline(y, color="0.4", lw=0.8, ls="--")
+        ax_r.axhline(0.0, color="0.6", lw=0.6)
+        ax_r.set_ylabel("(H - fit) / σ [-]")
+        ax_r.legend(loc="upper right", fontsize="x-small", ncol=2)
+    for a in axes:
         a.set_xscale("log")
     shown = mag_db[use][np.isfinite(mag_db[use])]
     if shown.size:  # frame the used lines; unexcited noise lines may fall outside
         ax_m.set_ylim(shown.min() - 15.0, shown.max() + 10.0)
-    ax_m.set_ylabel(f"|H| (dB re 1 {unit})")
-    ax_p.set_ylabel("phase (deg)")
+    ax_m.set_ylabel(f"|H| [dB re 1 {unit}]")
+    ax_p.set_ylabel("phase [deg]")
     ax_p.set_ylim(-185, 185)
     ax_p.set_yticks([-180, -90, 0, 90, 180])
-    ax_c.set_ylabel("coherence γ² (-)")
+    ax_c.set_ylabel("coherence γ² [-]")
     ax_c.set_ylim(-0.02, 1.05)
-    ax_c.set_xlabel("frequency (Hz)")
-    for a in (ax_m, ax_p, ax_c):
+    axes[-1].set_xlabel("frequency [Hz]")
+    for a in axes:
         a.grid(True, which="both", alpha=0.3)
     ax_m.legend(loc="best", fontsize="small")
     fig.suptitle(title if title is not None else f"FRF, {frf.estimator}, {frf.n_avg} averages")

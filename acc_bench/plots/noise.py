@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from ._figures import new_figure
+from ._figures import new_figure, pretty_unit
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
@@ -48,7 +48,7 @@ def plot_noise(
     x : (N,) the record ``stats`` was computed from, ``stats.units``.
     fs_hz : its sample rate, Hz.
     stats : the :class:`~acc_bench.noise.NoiseStats` of ``x``.
-    excerpt_s : length of the time excerpt, s; default the first 2000 samples (or all).
+    excerpt_s : length of the time excerpt, s; default the whole record (stated in the panel's title).
     bins : histogram bins.
     title : figure title.
     ax : 3 Axes (time, histogram, PSD) to draw into.
@@ -59,10 +59,13 @@ def plot_noise(
     """
     fig, (ax_t, ax_h, ax_p) = _axes(ax, (9.0, 6.5))
     x = np.asarray(x, dtype=float)
-    u = stats.units
-    n_show = min(x.size, 2000 if excerpt_s is None else max(int(excerpt_s * fs_hz), 2))
+    u = pretty_unit(stats.units)
+    var_u, psd_u = pretty_unit(stats.var_units), pretty_unit(stats.psd_units)
+    n_show = x.size if excerpt_s is None else min(x.size, max(int(excerpt_s * fs_hz), 2))
     t = np.arange(n_show) / fs_hz
-    ax_t.plot(t, x[:n_show], "-", lw=0.6, color="0.3", label="record")
+    ax_t.plot(t, x[:n_show], "-", lw=0.3, color="0.3", label="record", rasterized=True)
+    ax_t.set_title(f"{'whole record' if n_show == x.size else 'first'} {n_show / fs_hz:.3g} s"
+                   + ("" if n_show == x.size else f" of {x.size / fs_hz:.3g} s"), fontsize=8)
     ax_t.axhline(stats.mean, color="C3", lw=1, label=f"mean {stats.mean:.3g} ± {stats.mean_stderr:.1g} {u}")
     for sgn in (-2, 2):
         ax_t.axhline(stats.mean + sgn * stats.std, color="C3", lw=0.8, ls="--", label="mean ± 2 std" if sgn > 0 else None)
@@ -74,7 +77,7 @@ def plot_noise(
     ax_h.hist(x, bins=bins, density=True, color="0.7", label="histogram")
     grid = np.linspace(stats.mean - 4.5 * stats.std, stats.mean + 4.5 * stats.std, 300)
     ax_h.plot(grid, stats.normal_pdf(grid), color="C3", lw=1.5,
-              label=f"normal(mean, var = {stats.variance:.3g} {stats.var_units})")
+              label=f"normal(mean, var = {stats.variance:.3g} {var_u})")
     verdict = "normal" if stats.normal else "not normal"
     ax_h.set_title(
         f"K² p = {stats.normaltest_p:.3g}, A-D p ≈ {stats.anderson_p:.2g}: {verdict} at α = {stats.alpha:g}\n"
@@ -91,9 +94,9 @@ def plot_noise(
     if stats.R_method == "psd_band":
         ax_p.axvline(stats.control_fs_hz / 2, color="C0", ls="--", lw=1, label=f"control Nyquist {stats.control_fs_hz / 2:g} Hz")
     w = stats.whiteness
-    ax_p.set_title(f"R = {stats.R:.3g} {stats.var_units} ({stats.R_method}); Ljung-Box p = {w['ljung_box_p']:.2g}", fontsize=8)
+    ax_p.set_title(f"R = {stats.R:.3g} {var_u} ({stats.R_method}); Ljung-Box p = {w['ljung_box_p']:.2g}", fontsize=8)
     ax_p.set_xlabel("frequency [Hz]")
-    ax_p.set_ylabel(f"PSD [{stats.psd_units}]")
+    ax_p.set_ylabel(f"PSD [{psd_u}]")
     ax_p.legend(loc="lower left", fontsize=7)
     ax_p.grid(True, which="both", alpha=0.3)
     if title:

@@ -40,8 +40,8 @@ def plot_excitation(
     fig, (ax_w, ax_f) = stacked_axes(ax, 2, (8.0, 5.5))
     t = exc.time_s()
     ax_w.plot(t, exc.signal, lw=line_kw.pop("lw", 0.6), **line_kw)
-    ax_w.set_xlabel("time (s)")
-    ax_w.set_ylabel("drive (V)")
+    ax_w.set_xlabel("time [s]")
+    ax_w.set_ylabel("drive [V]")
     if exc.period_samples is not None and exc.n_periods > 1:
         for p in range(1, exc.n_periods):
             ax_w.axvline(p * exc.period_samples / exc.fs_hz, color="0.6", lw=0.6, ls=":")
@@ -53,21 +53,21 @@ def plot_excitation(
             ax_f.axvspan(start / exc.fs_hz, stop / exc.fs_hz, color="C2", alpha=0.25, lw=0)
         if exc.params.get("segments"):
             ax_f.plot([], [], color="C2", alpha=0.4, lw=6, label="dwell (analysed)")
-        ax_f.set_xlabel("time (s)")
-        ax_f.set_ylabel("frequency (Hz)")
+        ax_f.set_xlabel("time [s]")
+        ax_f.set_ylabel("frequency [Hz]")
         if exc.kind == "log_sweep":
             ax_f.set_yscale("log")
         ax_f.legend(loc="best")
     elif "lines" in exc.params:
         ax_f.stem(exc.params["freqs_hz"], exc.params["amplitudes_v"], basefmt=" ", markerfmt=".",
                   label=f"{len(exc.params['lines'])} lines")
-        ax_f.set_xlabel("frequency (Hz)")
-        ax_f.set_ylabel("line amplitude (V peak)")
+        ax_f.set_xlabel("frequency [Hz]")
+        ax_f.set_ylabel("line amplitude [V peak]")
         ax_f.legend(loc="best")
     else:
         ax_f.specgram(exc.signal, Fs=exc.fs_hz, NFFT=min(1024, exc.n_samples), noverlap=min(512, exc.n_samples // 2))
-        ax_f.set_xlabel("time (s)")
-        ax_f.set_ylabel("frequency (Hz)")
+        ax_f.set_xlabel("time [s]")
+        ax_f.set_ylabel("frequency [Hz]")
         ax_f.set_ylim(0, min(exc.fs_hz / 2, 2 * exc.band_hz[1]))
     ax_f.grid(True, alpha=0.3)
     lo, hi = exc.band_hz

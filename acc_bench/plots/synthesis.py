@@ -71,13 +71,14 @@ def plot_design_bode(response: "DesignResponse", *, ax: Sequence[Sequence["Axes"
         ff[0].semilogx(f, db(H), style, label=label)
         ff[1].semilogx(f, _deg(H), style, label=label)
     ff[0].set_title("Feedforward: base acceleration to volts")
-    ff[0].set_ylabel("magnitude, dB re 1 V/(m/s^2)")
+    ff[0].set_ylabel("magnitude [dB re 1 V/(m/s²)]")
 
     fb = axes[:, 1]
     for H, label in ((response.fb_kalman, "Kalman filter + LQR"), (response.fb_luenberger, "Luenberger + LQR")):
         fb[0].semilogx(f, db(H), label=label)
         fb[1].semilogx(f, _deg(H), label=label)
     fb[0].set_title("Feedback controller: payload acceleration to volts")
+    fb[0].set_ylabel("magnitude [dB re 1 V/(m/s²)]")
 
     lp = axes[:, 2]
     lines = []
@@ -98,13 +99,15 @@ def plot_design_bode(response: "DesignResponse", *, ax: Sequence[Sequence["Axes"
                transform=lp[1].transAxes, fontsize=7, va="bottom", ha="left",
                bbox=dict(boxstyle="round", facecolor="white", alpha=0.85, edgecolor="0.7"))
     lp[0].set_title("Loop gain at the plant input, L = -K P")
+    lp[0].set_ylabel("|L| [dB]")
 
     for col in range(3):
         axes[0, col].grid(True, which="both", alpha=0.3)
         axes[1, col].grid(True, which="both", alpha=0.3)
-        axes[1, col].set_xlabel("frequency, Hz")
+        axes[1, col].set_xlabel("frequency [Hz]")
         axes[1, col].set_xlim(f[0], min(f[-1], nyq))
         axes[0, col].legend(fontsize=7, loc="best")
-    axes[1, 0].set_ylabel("phase, deg")
+    for col in range(3):
+        axes[1, col].set_ylabel("phase [deg]")
     fig.suptitle(f"Controller design at fs = {response.fs_hz:g} Hz (Nyquist {nyq:g} Hz)")
     return fig

@@ -200,8 +200,10 @@ def metrics_table_text(evaluation) -> str:
             f"{'RMS red.':>10}{'peak':>16}{'GM':>9}{'PM':>9}{'meas-pred':>11}")
     units = (f"  {'':<18}{'dB':>10}{'dB':>11}{'dB':>12}{'dB':>13}{'dB':>10}{'dB @ Hz':>16}{'dB':>9}{'deg':>9}"
              f"{'max dB':>11}")
+    line_hz = evaluation.metrics[0].resonance_hz if evaluation.metrics else evaluation.resonance_hz
     lines = [f"closed-loop transmissibility at the identified resonance {evaluation.resonance_hz:.2f} Hz "
-             f"({'with' if evaluation.noise else 'without'} sensor noise)", "", head, units]
+             f"(its nearest measured line {line_hz:.2f} Hz; {'with' if evaluation.noise else 'without'} sensor noise)",
+             "", head, units]
 
     def g(x, spec=".1f"):
         return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else (

@@ -414,9 +414,10 @@ def write_figures(path: Path, p: Protocol, outdir: Path) -> list[Path]:
         dense = np.geomspace(max(band[0], rec.freq_hz[sel][0]), band[1], 800)
         mb = fit_mod.model_band(fit, dense, channel=ch)
         shown = _band_view(rec, band)
+        at_lines = fit_mod.model_band(fit, shown.freq_hz, channel=ch).H
         fig = plots_frf.plot_frf(shown, fit_H=(dense, mb.H), fit_band=(mb.mag_lo, mb.mag_hi),
                                  mask=shown.excited & ~stored.flagged[sel], title=FRF_TITLES[ch], label="measured",
-                                 fit_label="fit", h_unit=FRF_AXIS_UNITS[ch])
+                                 fit_label="fit", h_unit=FRF_AXIS_UNITS[ch], fit_at_lines=at_lines)
         out = outdir / f"frf_{ch}.png"
         fig.savefig(out, dpi=110)
         written.append(out)

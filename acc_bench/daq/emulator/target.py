@@ -27,6 +27,7 @@ from ...bench import SimConfig
 from ...errors import ProtocolError
 from .. import udp_wire as w
 from ..udp_wire import ControllerSetError, controller_from_param_set
+from . import c_controller
 from .log import EmulatorLog
 from .limits import LimitCheck, controller_stability, describe, first_violation
 from .plant import EmulatedPlant
@@ -752,6 +753,7 @@ class TargetEmulator:
             if problem is not None:
                 self.event("param_refused", set_id=set_id, reason=problem, spectral_radius=rho)
                 return "unstable:" + problem
+            controller = c_controller.wrap_if_enabled(controller)  # ACC_BENCH_EMULATOR_C_CONTROLLER=1: the C99 kernel
         self._loaded = LoadedSet(set_id=set_id, crc32=crc, arrays=arrays, controller=controller)
         self.event("param_loaded", set_id=set_id, crc32=f"0x{crc:08x}", controller=controller is not None,
                    entries=len(arrays))
