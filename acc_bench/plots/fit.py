@@ -19,7 +19,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..fit import FitResult, ModelBand
 
 _H_UNITS = {"primary": "(m/s²)/(m/s²)", "secondary": "(m/s²)/V"}
-_LABELS = {"k_n_per_m": ("k", "N/m"), "c_ns_per_m": ("c", "N s/m"), "ku_n_per_v": ("k_u", "N/V")}
+_LABELS = {"k_n_per_m": ("k", "N/m"), "c_ns_per_m": ("c", "N s/m"), "ku_n_per_v": ("k_u", "N/V"),
+           "mode_hz": ("f_h", "Hz"), "mode_zeta": ("ζ_h", ""), "mode_mass_ratio": ("μ_h", "")}
 
 
 def _param_text(fit: "FitResult") -> str:

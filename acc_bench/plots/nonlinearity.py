@@ -53,3 +53,14 @@ def plot_nonlinearity(arrays: Mapping[str, np.ndarray], summary: Mapping[str, An
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     return fig
+
+
+def overlay_sdof(fig: "Figure", freq_hz: np.ndarray, H: np.ndarray) -> None:
+    """Draw the SDOF model (dashed) on an FRF figure of :func:`acc_bench.plots.frf.plot_frf`
+    (magnitude in dB and phase panels) beside the chosen richer structure."""
+    from ..frf import db
+
+    ax_m, ax_p = fig.axes[0], fig.axes[1]
+    ax_m.plot(freq_hz, db(np.abs(H)), "--", lw=1.0, color="0.2", label="sdof (rejected)")
+    ax_p.plot(freq_hz, np.degrees(np.angle(H)), "--", lw=1.0, color="0.2")
+    ax_m.legend(fontsize=8, loc="best")

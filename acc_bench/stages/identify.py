@@ -417,10 +417,23 @@ def write_figures(path: Path, p: Protocol, outdir: Path) -> list[Path]:
         at_lines = fit_mod.model_band(fit, shown.freq_hz, channel=ch).H
         fig = plots_frf.plot_frf(shown, fit_H=(dense, mb.H), fit_band=(mb.mag_lo, mb.mag_hi),
                                  mask=shown.excited & ~stored.flagged[sel], title=FRF_TITLES[ch], label="measured",
-                                 fit_label="fit", h_unit=FRF_AXIS_UNITS[ch], fit_at_lines=at_lines)
+                                 fit_label=f"fit ({fit.structure})", h_unit=FRF_AXIS_UNITS[ch], fit_at_lines=at_lines)
+        if fit.structure != "sdof":  # the chosen structure beside the SDOF one it replaced
+            from ..plots.nonlinearity import overlay_sdof
+
+            overlay_sdof(fig, dense, fit_mod.model_response(sdof_fit(path, p), dense, channel=ch))
         out = outdir / f"frf_{ch}.png"
         fig.savefig(out, dpi=110)
         written.append(out)
+    from ..plots.nonlinearity import plot_nonlinearity
+    from ..store import nonlinearity as store_nl
+
+    for ch in store_nl.CHANNELS:
+        if store_nl.has_nonlinearity(path, ch):
+            arrays, summ = store_nl.read_nonlinearity(path, ch)
+            out = outdir / f"nonlinearity_{ch}.png"
+            plot_nonlinearity(arrays, summ, title=f"{ch} channel: detection multisine").savefig(out, dpi=110)
+            written.append(out)
     acq = store_acq.read_latest(path, "noise")
     stats, _ = characterise_noise(path, p)
     for ch, st in stats.items():
@@ -430,6 +443,12 @@ def write_figures(path: Path, p: Protocol, outdir: Path) -> list[Path]:
         fig.savefig(out, dpi=110)
         written.append(out)
     return written
+
+
+def sdof_fit(path: Path, p: Protocol) -> FitResult:
+    """The SDOF fit of the stored FRFs (identify.fit.model = "sdof"), e.g. to draw beside a richer one."""
+    fit_spec = dataclasses.replace(p.identify.fit, model="sdof")
+    return fit_plant(path, dataclasses.replace(p, identify=dataclasses.replace(p.identify, fit=fit_spec)))
 
 
 def _band_view(rec: frf_mod.FRF, band: tuple[float, float]) -> frf_mod.FRF:
