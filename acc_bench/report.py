@@ -297,6 +297,9 @@ def write_evaluation_report(path: Path, p: Protocol, evaluation: Evaluation, che
 
     sections.append(_loops_section(p, design, outdir))
     sections.extend(_other_evaluations(path, current=f"eval/{opts.group}"))
+    from .report_robust import robust_sections  # the Monte Carlo studies (issue 12), when stored
+
+    sections.extend(robust_sections(path, outdir))
 
     if study is not None:
         fig = plots_eval.plot_estimator_study(study)

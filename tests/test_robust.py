@@ -170,3 +170,13 @@ def test_interrupt_writes_nothing(designed, tmp_path, capsys, monkeypatch):
     assert code == ExitStatus.ABORTED
     assert run.read_bytes() == before
     assert not store_robust.has_robust(run, "main")
+
+
+def test_report_has_the_study_and_its_fan_chart(designed, tmp_path, capsys):
+    run = _copy(designed, tmp_path)
+    assert main(["robust", str(run), "--draws", "200", "--workers", "1", "--spread", "k=10", "--json"]) == 0
+    assert main(["evaluate", str(run), "--no-noise", "--report", "--report-dir", str(tmp_path / "rep"), "--json"]) == 0
+    capsys.readouterr()
+    html = (tmp_path / "rep" / "report.html").read_text()
+    assert "Monte Carlo /robust/main" in html and "Wilson" in html
+    assert (tmp_path / "rep" / "robust_main.png").stat().st_size > 10_000
