@@ -262,3 +262,39 @@ def test_new_run_needs_the_mass_and_append_refuses_set(existing_run, tmp_path, c
     assert _cli("import", tmp_path / "ok.csv", "-o", run, "--role", "noise", "--map", "base_acc=base_acc",
                 "--map", "payload_acc=payload_acc", "--fs-hz", FS, *SET_M) == 3
     assert "--force" in capsys.readouterr().err and _digest(run) == before
+
+
+def test_imported_run_synthesizes_and_evaluate_predicts_without_a_bench(records, tmp_path, capsys):
+    """noise, synthesize and evaluate run on an imported run unchanged; with no [sim] bench,
+    evaluate predicts: the passive prediction is the fitted plant's transmissibility (Eq. 4)."""
+    import json
+
+    from acc_bench.fit.models import primary_response
+
+    prim, sec = records
+    write_mat73(tmp_path / "p.mat", prim)
+    write_tdms(tmp_path / "s.tdms", sec)
+    rng = np.random.default_rng(5)
+    write_mat5(tmp_path / "q.mat", {"base_acc": rng.normal(0, 0.002, 50_000), "payload_acc": rng.normal(0, 0.01, 50_000)})
+    run = tmp_path / "run.h5"
+    assert _cli("import", tmp_path / "p.mat", "-o", run, "--role", "primary", "--map", "base_acc=base_acc",
+                "--map", "payload_acc=payload_acc", *SET_M) == 0
+    assert _cli("import", tmp_path / "s.tdms", "-o", run, "--role", "secondary", "--map", "payload_acc=rec/payload_acc",
+                "--map", "coil_v=rec/coil_v") == 0
+    assert _cli("import", tmp_path / "q.mat", "-o", run, "--role", "noise", "--map", "base_acc=base_acc",
+                "--map", "payload_acc=payload_acc") == 0
+    for stage in ("frf", "fit", "noise"):
+        assert _cli(stage, run) == 0
+    assert _cli("synthesize", run, "--no-figures") == 0
+    capsys.readouterr()
+    assert _cli("evaluate", run, "--json") == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["metrics"]["proposed"]["reduction_resonance_db"] > 20
+    arrays, _, _ = rf.read_record(run, "prediction/main/passive")
+    fit = store_fit.read_fit(run).as_dict()
+    T = primary_response(arrays["freq_hz"], m_kg=M, k_n_per_m=fit["k_n_per_m"]["value"],
+                         c_ns_per_m=fit["c_ns_per_m"]["value"])
+    # the prediction is the sampled-data bench at 5 kHz (base and payload sampled behind the same
+    # shaker), Eq. 4 the continuous plant: they differ by the sampling, 5e-4 at most over 10-100 Hz
+    np.testing.assert_allclose(arrays["T_predicted"], T, rtol=1e-3)
+    assert np.max(np.abs(arrays["T_predicted"] / T - 1)) > 1e-6  # (and it is not Eq. 4 itself)

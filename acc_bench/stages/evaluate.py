@@ -110,6 +110,10 @@ def run_evaluate(path: Path, p: Protocol, opts: EvalOptions, *, daq: str | None 
     """
     notes = [] if notes is None else notes
     say = progress or (lambda msg: None)
+    if p.sim is None and daq is None and p.bench.daq == "none":  # an imported run: predict, no bench
+        from .predict import run_predicted
+
+        return run_predicted(path, p, opts, force=force, command=command)
     url = daq or p.bench.daq
     if url != "sim":
         from ..daq.base import parse_backend_url

@@ -1,0 +1,68 @@
+"""Evaluate without a bench: the predicted closed-loop transmissibility of each configuration.
+
+A run imported from another tool (``acc-bench import``) has an identified plant and a design
+but no simulated bench (no ``[sim]``) and no backend that can close a loop.  ``acc-bench
+evaluate`` on it predicts instead of measuring: the closed loop of each configuration
+(:func:`acc_bench.closedloop.predicted_transmissibility`) around the identified plant, with the
+bench's declared I/O delay (``bench.io_delay_samples``), noise free and linear, and its metrics
+(:func:`acc_bench.metrics.predicted_metrics`; no RMS and no measured-vs-predicted agreement).
+The prediction is written as ``/prediction/<label>``: one group per configuration with the
+line frequencies (Hz), the complex transmissibility and the metrics.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import metrics
+from ..bench import SimConfig
+from ..closedloop import predicted_transmissibility
+from ..errors import RunFileError
+from ..jsonable import plain
+from ..protocol import Protocol
+from ..store import design as store_design
+from ..store import runfile as rf
+
+#: Lines of the prediction: every 0.25 Hz (a 4 s sweep's grid) over the evaluate sweep's band.
+LINE_SPACING_HZ = 0.25
+
+
+def identified_bench(design: Any, p: Protocol) -> SimConfig:
+    """The bench the prediction closes the loop around: the identified plant at the design's rate
+    with the declared I/O delay (ideal sensors, no shaker dynamics: the base acceleration is the input)."""
+    return SimConfig(truth=design.plant, fs_hz=design.fs_hz, io_delay_samples=int(round(p.bench.io_delay_samples or 0)))
+
+
+def run_predicted(path: Path, p: Protocol, opts: Any, *, force: bool = False, command: str = "evaluate"):
+    """Predicted metrics of every configuration; writes ``/prediction/<label>``; returns
+    ``(evaluation, checks, None)`` like :func:`acc_bench.stages.evaluate.run_evaluate`."""
+    group = f"prediction/{opts.group}"
+    if rf.has_group(path, group) and not force:
+        raise RunFileError(f"{path}: /{group} exists; use --force to replace it")
+    design = store_design.read_design(path)
+    cfg = identified_bench(design, p)
+    configs = metrics.configurations((design,), kinds=tuple(p.evaluate.configurations), u_max_v=p.evaluate.u_max_v,
+                                     td_enabled=p.design.td_enabled)
+    lo, hi = p.evaluate.sweep.f_start_hz, p.evaluate.sweep.f_stop_hz
+    f = np.arange(np.ceil(lo / LINE_SPACING_HZ), np.floor(hi / LINE_SPACING_HZ) + 1) * LINE_SPACING_HZ
+    resonance = design.plant.fn_hz
+    found = metrics.predicted_metrics(cfg, configs, resonance_hz=resonance, freq_hz=f)
+    dense = {c.name: predicted_transmissibility(cfg, c.controller, f) for c in configs}
+    evaluation = metrics.Evaluation((), found, float(resonance), False, f, dense)
+    th = metrics.Thresholds(**dataclasses.asdict(p.evaluate.thresholds))
+    checks = metrics.check_thresholds(found, th)
+    with rf.transaction(path, command=f"{command} [prediction: no bench]") as fh:
+        if group in fh:
+            del fh[group]
+        for m in found:
+            rf.write_record(fh, f"{group}/{m.name}", {"freq_hz": f, "T_predicted": dense[m.name]},
+                            units={"freq_hz": "Hz", "T_predicted": "(m/s^2)/(m/s^2)"},
+                            attrs={"metrics": json.dumps(plain(m.as_dict()))}, dims={"T_predicted": "freq_hz"})
+        fh[group].attrs["configurations"] = json.dumps([m.name for m in found])
+        fh[group].attrs["source"] = "design/acc, predicted around the identified plant"
+    return evaluation, checks, None
