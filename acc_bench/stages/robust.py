@@ -334,16 +334,17 @@ class Accumulated:
 
 def run_draws(problem: U.Problem, seed: int, n: int, *, workers: int | None = 1, scheduler: str | None = None,
               progress: Progress | None = None, chunk: int = CHUNK) -> Accumulated:
-    """Every draw's metrics, on the engine (module docstring)."""
-    acc = Accumulated(np.empty((n, 3)), {name: np.empty((n, len(U.METRICS))) for name in problem.names},
-                      {})
+    """Every draw's metrics, on the engine (module docstring); the passive reference's per-draw
+    metrics are not kept (its histogram is)."""
+    keep = [name for name in problem.names if name != "passive"]
+    acc = Accumulated(np.empty((n, 3)), {name: np.empty((n, len(U.METRICS))) for name in keep}, {})
     prog = progress or Progress(False)
 
     def take(_: int, dm: U.DrawMetrics) -> None:
         sl = slice(dm.start, dm.start + dm.n)
         acc.theta[sl] = dm.theta
-        for name, v in dm.values.items():
-            acc.values[name][sl] = v
+        for name in keep:
+            acc.values[name][sl] = dm.values[name]
         for name, h in dm.hist.items():
             if name in acc.hist:
                 acc.hist[name] += h
