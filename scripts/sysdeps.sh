@@ -7,6 +7,9 @@ need=""
 command -v jackd >/dev/null 2>&1 || need="$need jackd2"
 [ -e /usr/lib/x86_64-linux-gnu/libportaudio.so.2 ] || [ -e /usr/lib/aarch64-linux-gnu/libportaudio.so.2 ] || need="$need libportaudio2"
 command -v chromium >/dev/null 2>&1 || need="$need chromium"
+# the exported C controller (acc-bench export --format c) is compiled and replayed by the tests
+command -v cc >/dev/null 2>&1 || need="$need gcc libc6-dev"
+command -v make >/dev/null 2>&1 || need="$need make"
 [ -z "$need" ] && exit 0
 if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     echo "sysdeps: installing$need"

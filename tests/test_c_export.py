@@ -21,12 +21,18 @@ from acc_bench.codegen import c_controller as cc
 from acc_bench.constants import paper
 from acc_bench.controller import ACCController
 from acc_bench.plant import Plant
+from conftest import needs
 
 GOLDEN = Path(__file__).resolve().parents[1] / "data" / "golden_run.h5"
 PLANT = Plant(0.76, 3.74e4, 9.5, 4.5)
 FS = 5000.0
 CC = shutil.which("cc")
-pytestmark = pytest.mark.skipif(CC is None, reason="no system C compiler (cc)")
+
+
+@pytest.fixture(autouse=True)
+def _compiler():
+    """A C compiler and make (scripts/sysdeps.sh installs them; a skip here, a failure in CI)."""
+    needs(CC is not None and shutil.which("make") is not None, "no system C compiler (cc) or make")
 
 
 def _combos():
