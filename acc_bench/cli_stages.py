@@ -179,8 +179,15 @@ def fit(run: RunArg, set_: SetOpt = None, force: ForceOpt = False, wait: WaitOpt
     from .stages import identify as ident
 
     wait_for_writers(wait)
+    from .store import acq as store_acq
+    from .store import noise as store_noise
+
     p = protocol_of(run, set_)
-    ident.write_fit(run, ident.fit_plant(run, p), force=force, command="fit")
+    fitted = ident.fit_plant(run, p)
+    for ch in store_acq.INPUT_CHANNELS:  # the summary reads these after the write: check them before it
+        if store_noise.has_noise(run, ch):
+            store_noise.read_noise(run, ch)
+    ident.write_fit(run, fitted, force=force, command="fit")
     s = ident.summary(run)
     emit(s, as_json, _identify_table(s))
 
@@ -291,8 +298,6 @@ def synthesize(
             line = (f"the {r['observer']} loop's gain margin is {gm:.1f} dB (< {MIN_GAIN_MARGIN_DB:g} dB): lower the "
                     f"LQR weights (--set design.lqr_q=[{s['lqr']['Q_l'][0] / 10:g}, {s['lqr']['Q_l'][1] / 10:g}]) "
                     f"or raise --set design.lqr_r={10 * s['lqr']['R_l']:g}")
-            if r["observer"] == "luenberger":
-                line += ", or slow its observer (--set design.luenberger_speed=...)"
             warn(line)
             notes.append(line)
     s["notes"] = notes

@@ -114,7 +114,10 @@ def read_acq(path: str | Path, group: str) -> StoredAcq:
              for k in rec.arrays if k.startswith("drive_")}
     overload = {k[len("overload_"):]: rec.array(k, "bool", length=n, finite=False)
                 for k in rec.arrays if k.startswith("overload_")}
-    events = json.loads(rec.text("events")) if rec.has("events") else []
+    try:
+        events = json.loads(rec.text("events")) if rec.has("events") else []
+    except ValueError as exc:
+        raise rec.error(f"/events: not valid JSON ({exc})") from None
     if not isinstance(events, list):
         raise rec.error("/events: expected a JSON list")
     rec.json_attr("meta", dict, default=None)

@@ -40,6 +40,11 @@ _SHAPES: dict[str, tuple[int, ...]] = {
     "lqr/S_continuous": (2, 2), "lqr/S_discrete": (2, 2), "lqr/Q_l": (2, 2), "lqr/R_l": (1, 1),
     "luenberger/K_filter": (2, 1), "luenberger/L_predictor": (2, 1),
 }
+#: The design's text datasets (the leaf name); every other dataset is numeric or boolean.
+_TEXT = ("method", "feedthrough", "gain_form", "observer_input", "mode", "observer")
+#: Numeric scalars that may be NaN or inf (a margin that does not exist, no prewarping).
+_NONFINITE_OK = ("gain_margin_db", "gm_freq_hz", "pm_freq_hz", "mm_freq_hz", "phase_margin_deg", "modulus_margin",
+                 "prewarp_hz", "observability_cond")
 #: Scalars that must be finite and > 0.
 _POSITIVE = ("fs_hz", "plant/m_kg", "plant/k_n_per_m", "plant/c_ns_per_m", "R")
 
@@ -57,6 +62,12 @@ def read_design(path: str | Path) -> Design:
     attrs = rf.read_attrs(path, GROUP)
     rec = checks.Record(path, GROUP, tree, attrs, {})
     for key, v in tree.items():
+        leaf = key.rsplit("/", 1)[-1]
+        if isinstance(v, str) != (leaf in _TEXT):
+            raise rec.error(f"/{key}: expected {'text' if leaf in _TEXT else 'a number'}, found {type(v).__name__}")
+        if isinstance(v, bool | int | float | complex | np.generic) and leaf not in _NONFINITE_OK:
+            if not isinstance(v, bool | np.bool_) and not np.isfinite(v):
+                raise rec.error(f"/{key}: {v} (not finite)")
         if isinstance(v, np.ndarray) and v.ndim >= 1:
             a = rec.array(key, "complex" if v.dtype.kind == "c" else "number", ndim=v.ndim)
             want = _SHAPES.get(key)
