@@ -1,5 +1,6 @@
-"""acc-bench identify against the emulated real-time target over UDP gives the simulated
-bench's numbers (same plant, same noise draws, float32 telemetry)."""
+"""acc-bench identify against the emulated real-time target over an authenticated UDP link
+(protocol version 2: the key file in bench.daq_options) gives the simulated bench's numbers
+(same plant, same noise draws, float32 telemetry)."""
 
 from __future__ import annotations
 
@@ -16,10 +17,18 @@ from conftest import PAPER_PROTOCOL, ROOT
 
 
 @pytest.fixture
-def emulator():
+def key_file(tmp_path):
+    path = tmp_path / "target.key"
+    assert main(["target-emulator", "--generate-key", str(path)]) == 0
+    assert (path.stat().st_mode & 0o777) == 0o600 and len(bytes.fromhex(path.read_text())) == 32
+    return path
+
+
+@pytest.fixture
+def emulator(key_file):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen([sys.executable, "-m", "acc_bench.cli", "target-emulator", "--port", "0",
-                             "--protocol", str(PAPER_PROTOCOL)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             "--protocol", str(PAPER_PROTOCOL), "--key-file", str(key_file)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=env)
     try:
         line = proc.stdout.readline()
@@ -36,11 +45,12 @@ def emulator():
 
 
 @pytest.mark.slow
-def test_identify_over_udp_matches_sim(emulator, tmp_path, capsys):
+def test_identify_over_udp_matches_sim(emulator, key_file, tmp_path, capsys):
+    keyed = ["--set", f'bench.daq_options.key_file="{key_file}"']
     fast = ["--set", "identify.primary.n_periods=6", "--set", "identify.secondary.n_periods=6",
             "--set", "identify.noise.duration_s=4", "--no-figures", "--json"]
     assert main(["identify", str(PAPER_PROTOCOL), "-o", str(tmp_path / "udp.h5"),
-                 "--daq", f"udp://127.0.0.1:{emulator}", *fast]) == 0
+                 "--daq", f"udp://127.0.0.1:{emulator}", *keyed, *fast]) == 0
     udp = json.loads(capsys.readouterr().out)
     assert main(["identify", str(PAPER_PROTOCOL), "-o", str(tmp_path / "sim.h5"), *fast]) == 0
     sim = json.loads(capsys.readouterr().out)
@@ -52,7 +62,7 @@ def test_identify_over_udp_matches_sim(emulator, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_evaluate_on_emulated_target_matches_sim(emulator, tmp_path, capsys):
+def test_evaluate_on_emulated_target_matches_sim(emulator, key_file, tmp_path, capsys):
     run = tmp_path / "run.h5"
     fast_id = ["--set", "identify.primary.n_periods=6", "--set", "identify.secondary.n_periods=6",
                "--set", "identify.noise.duration_s=4", "--no-figures"]
@@ -61,7 +71,8 @@ def test_evaluate_on_emulated_target_matches_sim(emulator, tmp_path, capsys):
     capsys.readouterr()
     sweep = ["--set", "evaluate.sweep.period_s=2.0", "--set", "evaluate.sweep.n_periods=13",
              "--set", "evaluate.configurations=['passive', 'proposed']", "--json"]
-    assert main(["evaluate", str(run), "--label", "target", "--daq", f"udp://127.0.0.1:{emulator}", *sweep]) == 0
+    assert main(["evaluate", str(run), "--label", "target", "--daq", f"udp://127.0.0.1:{emulator}",
+                 "--set", f'bench.daq_options.key_file="{key_file}"', *sweep]) == 0
     target = json.loads(capsys.readouterr().out)["metrics"]
     assert main(["evaluate", str(run), "--label", "sim", *sweep]) == 0
     sim = json.loads(capsys.readouterr().out)["metrics"]

@@ -8,7 +8,6 @@ import dataclasses
 import math
 import pathlib
 import re
-import struct
 
 import numpy as np
 import pytest

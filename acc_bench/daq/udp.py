@@ -30,14 +30,11 @@ the safety layer finds the outputs already at zero.  A target watchdog trip ends
 same way, with a ``"watchdog"`` event (``target watchdog tripped: no CMD for 262 ms ...``); the
 latch is reset (RESET_WATCHDOG) only before the next run, with an ``"info"`` event saying so.
 
-**Authentication** (protocol version 2): the backend needs the target's shared key
-(``key_file`` in ``bench.daq_options``, written by ``acc-bench target-emulator --generate-key``);
-every datagram both ways carries an HMAC-SHA256 tag under a per-session key, and the session's
-output limits (``volt_max_v``, ``slew_max_v_per_s``: the protocol's ``[safety]``) go to the target,
-which enforces them itself.  A run the target ends at a limit, or because another host holding the
-key took it over, is aborted with an ``"abort"`` event saying so; a datagram from a sender without
-the key is ignored by the target, which tells the host (an ``"info"`` event: ``foreign command
-from 10.0.0.5 ignored``).
+**Authentication** (version 2): the target's shared key (``key_file`` in ``bench.daq_options``);
+HMAC-SHA256 tags under a per-session key both ways; the session's limits (``volt_max_v``,
+``slew_max_v_per_s``) enforced by the target.  A run the target ends at a limit or because another
+host holding the key took it over is aborted saying so; a foreign datagram the target ignored is
+an ``"info"`` event (``foreign command from 10.0.0.5 ignored``).
 
 The socket, the session state, the heartbeat, the handshake and the upload live in
 :class:`~acc_bench.daq.udp_link.TargetLink`; this module runs the acquisitions over it and turns
@@ -599,8 +596,7 @@ class UdpBackend:
         assert reasm is not None and self.link.taken is not None
         stop = max(reasm.next_index, at)
         reasm.flush(stop)
-        reason = (f"{self.link.taken.message}: another host holding the key took the target over "
-                  f"(its ABORT ramps the outputs to zero); this run ended")
+        reason = f"{self.link.taken.message}: another host holding the key took the target over; this run ended"
         return {"stop": stop, "status": "aborted", "events": [{"sample": at, "kind": "abort", "detail": reason}]}
 
     def _abort_lockstep(self, run_id: int, counter: int, reason: str) -> dict:
@@ -749,8 +745,7 @@ class UdpBackend:
                 same = ~valid[:k] | (echo == cmd.astype(np.float32).astype(float))
                 drive[name][:k] = np.where(same, cmd, echo)
         events: list[dict] = []
-        foreign, self.link.foreign = self.link.foreign, []
-        for err in foreign:  # the target ignored a datagram without the key and told us
+        for err in self.link.pop_foreign():  # the target ignored a datagram without the key and told us
             events.append({"sample": int(min(max(err.sample_index, run_start), stop)), "kind": "info", "detail": err.message})
         for gap in reasm.gaps:
             events.append({"sample": gap.start, "kind": "gap",

@@ -459,6 +459,11 @@ class TargetLink:
             self.desired = dataclasses.replace(self.desired, fs_hz=self.fs, realtime=not want_lockstep)
         return self.settle()
 
+    def pop_foreign(self) -> list[w.ErrorPacket]:
+        """The target's FOREIGN errors received since the last call."""
+        out, self.foreign = self.foreign, []
+        return out
+
     def _open_session(self) -> None:
         """HELLO (three tries) until the target's CHALLENGE gives the session key."""
         hello = w.HelloPacket(session_id=self.session_id, host_nonce=self._host_nonce)

@@ -9,11 +9,15 @@ use it; it is not a host (no heartbeat thread, no telemetry reassembly).
 from __future__ import annotations
 
 import dataclasses
+import math
 import secrets
 import socket
+import struct
 import time
 from collections.abc import Callable
 from typing import Any
+
+import numpy as np
 
 from .. import udp_wire as w
 
@@ -152,3 +156,46 @@ class RawClient:
 
     def close(self) -> None:
         self.sock.close()
+
+
+# ---------------------------------------------------------------------- the fields a sender controls
+_INT_MAX = {"B": 0xFF, "H": 0xFFFF, "I": 0xFFFF_FFFF, "Q": 0xFFFF_FFFF_FFFF_FFFF}
+
+
+def extremes(fmt: str) -> list:
+    """The extreme values of a field of struct format ``fmt``: 0, 1, max, max - 1 of an unsigned
+    integer; 0, +-1, +-the largest finite, NaN, +-inf, the smallest subnormal and -0 of a float."""
+    if fmt in _INT_MAX:
+        top = _INT_MAX[fmt]
+        return [0, 1, top, top - 1]
+    big = np.finfo(np.float32 if fmt == "f" else np.float64).max
+    return [0.0, 1.0, -1.0, float(big), -float(big), math.nan, math.inf, -math.inf, 5e-324, -0.0]
+
+
+#: (packet type, field, offset in the datagram, struct format) of every host -> target field
+FIELDS = [
+    *[("header", name, off, fmt) for name, off, fmt in (("flags", 6, "H"), ("seq", 8, "I"), ("sample_index", 16, "Q"))],
+    *[("CMD", name, off, fmt) for name, off, fmt in (
+        ("mode", 24, "B"), ("excitation", 25, "B"), ("drive_channel", 26, "B"), ("reserved", 27, "B"),
+        ("session_id", 28, "I"), ("run_id", 32, "I"), ("duration_samples", 36, "I"), ("fade_samples", 40, "I"),
+        ("param_set_id", 44, "H"), ("watchdog_ms", 46, "H"), ("ramp_ms", 48, "H"), ("tlm_block_samples", 50, "H"),
+        ("param_set_crc32", 52, "I"), ("amplitude_v", 56, "d"), ("f0_hz", 64, "d"), ("f1_hz", 72, "d"),
+        ("fs_hz", 80, "d"))],
+    *[("DRIVE", name, off, fmt) for name, off, fmt in (
+        ("first_index", 16, "Q"), ("run_id", 24, "I"), ("n_samples", 28, "H"), ("n_channels", 30, "B"),
+        ("reserved", 31, "B"), ("shaker_v[0]", 32, "f"), ("coil_v[0]", 36, "f"), ("shaker_v[55]", 472, "f"))],
+    *[("PARAM", name, off, fmt) for name, off, fmt in (
+        ("set_id", 24, "H"), ("chunk_index", 26, "H"), ("chunk_count", 28, "H"), ("chunk_bytes", 30, "H"),
+        ("total_bytes", 32, "I"), ("set_crc32", 36, "I"), ("data[0:8]", 40, "d"))],
+    *[("LIMITS", name, off, fmt) for name, off, fmt in (
+        ("volt_max_v[0]", 24, "d"), ("volt_max_v[1]", 32, "d"), ("slew_max_v_per_s[0]", 40, "d"),
+        ("slew_max_v_per_s[1]", 48, "d"))],
+    *[("HELLO", name, off, fmt) for name, off, fmt in (("session_id", 24, "I"), ("reserved", 28, "I"))],
+]
+
+
+def mutate(data: bytes, offset: int, fmt: str, value: object, key: bytes) -> bytes:
+    """``data`` with the field at ``offset`` (struct ``fmt``) set to ``value`` and a valid tag under ``key``."""
+    body = bytearray(data[: -w.TAG_BYTES])
+    struct.pack_into("<" + fmt, body, offset, value)
+    return w.seal(bytes(body), key)
