@@ -23,8 +23,10 @@ pytestmark = pytest.mark.slow
 
 #: A PNG or PDF below this size would be an empty canvas (ours are 20-300 kB).
 MIN_BYTES = 10_000
-#: An axis label carries its unit in parentheses, e.g. "frequency (Hz)", "|T| (dB)".
-UNIT_RE = re.compile(r"\(\S.*\)")
+#: An axis label carries its unit in brackets, the one notation of every figure (issue 14 item 19),
+#: e.g. "frequency [Hz]", "|T| [dB]"; never "(Hz)" or ", Hz".
+UNIT_RE = re.compile(r"\[\S.*\]")
+OTHER_UNIT_RE = re.compile(r"\((Hz|dB|deg|s|V|%|-)\)|, (Hz|dB|deg)\b|m/s\^2")
 
 
 @pytest.fixture(scope="module")
@@ -67,8 +69,14 @@ def test_each_figure_has_title_labels_with_units_and_a_legend(run):
         for a in axes:
             # stacked panels sharing x (magnitude over phase) label the bottom one only
             xlabels = [s.get_xlabel() for s in a.get_shared_x_axes().get_siblings(a)]
-            assert any(UNIT_RE.search(x) for x in xlabels), f"{name}: x label {a.get_xlabel()!r} has no unit"
+            ticks = [t.get_text() for t in a.get_xticklabels() if t.get_text() and "$" not in t.get_text()]
+            if ticks and any(re.search(r"[A-Za-z]", t) for t in ticks):  # named categories  # named categories carry no unit (Fig. 4: "matched", "20 % error")
+                assert not UNIT_RE.search(a.get_xlabel()), f"{name}: a unit over named categories"
+            else:
+                assert any(UNIT_RE.search(x) for x in xlabels), f"{name}: x label {a.get_xlabel()!r} has no unit"
             assert UNIT_RE.search(a.get_ylabel()), f"{name}: y label {a.get_ylabel()!r} has no unit"
+            for label in (a.get_xlabel(), a.get_ylabel()):
+                assert not OTHER_UNIT_RE.search(label), f"{name}: {label!r} uses another unit notation"
         legends = [a.get_legend() for a in fig.axes if a.get_legend() is not None] + list(fig.legends)
         assert legends, f"{name}: no legend"
         for leg in legends:
@@ -79,7 +87,8 @@ def test_curves_are_named_as_the_paper_names_them(run):
     _, _, _, figs, _ = run
 
     def labels(fig):
-        return {t.get_text() for a in fig.axes if a.get_legend() for t in a.get_legend().get_texts()}
+        legends = [a.get_legend() for a in fig.axes if a.get_legend()] + list(fig.legends)
+        return {t.get_text() for leg in legends for t in leg.get_texts()}
 
     fig6 = labels(figs["fig06_composite_control"])
     for want in ("passive", "feedforward", "model-based ACC", "proposed ACC (q = 1e-3)", "proposed ACC (q = 1e-6)"):

@@ -136,14 +136,17 @@ def plot_estimation_errors(study: "EstimatorStudy") -> "Figure":
             if key == "e_acc":
                 meas = 100.0 * study.get(f0, errors[0], ests[0]).e_acc_measured
                 a.axhline(meas, color="k", lw=1.0, ls="--", label="noisy reading")
-            a.set_yscale("log")
+            # a linear axis: a bar's length is the error (on a log axis it meant nothing)
+            a.set_ylim(bottom=0.0)
             a.set_xticks(x)
             a.set_xticklabels([_error_label(e) for e in errors], fontsize="small")
-            a.set_xlabel("design-model error of k and c [%]")
+            a.set_xlabel("design model of k and c")  # named categories: no unit
             a.set_ylabel("normalised RMS error [%]")
             a.grid(True, axis="y", which="both", alpha=0.3)
-            a.set_title(f"({_PANEL[i]}) f = {f0:g} Hz: {qname}", fontsize="medium")
-    axs[0, 0].legend(fontsize="x-small", loc="lower left")
+            a.set_title(f"({_PANEL[i * len(quantities) + j]}) f = {f0:g} Hz: {qname}", fontsize="medium")
+    # one legend for the whole figure, below the panels: it covers no bar
+    handles, labels = axs[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(labels), fontsize="small")
     fig.suptitle(f"Fig. 4: estimation errors, {study.amplitude_v:g} V sine into the voice coil, sensor noise "
                  f"variance {study.noise_var:g} (m/s²)²")
     return fig
@@ -328,7 +331,7 @@ def plot_robustness(rob: "RobustnessFigure") -> "Figure":
 
     Lines: mean over the noise seeds; bands: min-max over the seeds.
     """
-    fig, axs = figure_grid(1, 2, (13.0, 4.4))
+    fig, axs = figure_grid(1, 2, (13.0, 5.2))
     x = 100.0 * rob.model_error
     n = rob.seeds.size
     a = axs[0, 0]
@@ -342,7 +345,8 @@ def plot_robustness(rob: "RobustnessFigure") -> "Figure":
     a.set_xlabel("design-model error of k and c [%]")
     a.set_ylabel("reduction at resonance vs passive [dB]")
     a.set_title("(a) resonance reduction", fontsize="medium")
-    a.legend(loc="lower right", fontsize="x-small")
+    # legends below the axes: inside they hid the +20..+30 % points, where the curve crosses 5 dB
+    a.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, fontsize="x-small")
     a.grid(True, alpha=0.3)
     b = axs[0, 1]
     with np.errstate(all="ignore"):
@@ -354,7 +358,7 @@ def plot_robustness(rob: "RobustnessFigure") -> "Figure":
     b.set_xlabel("design-model error of k and c [%]")
     b.set_ylabel("30-65 Hz mean improvement [dB]")
     b.set_title("(b) 30-65 Hz advantage of the proposed ACC", fontsize="medium")
-    b.legend(loc="lower right", fontsize="x-small")
+    b.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, fontsize="x-small")
     b.grid(True, alpha=0.3)
     fig.suptitle("Robustness (beyond the paper): model error from -30 % to +30 % in k and c, simulated bench with noise")
     return fig
