@@ -46,9 +46,8 @@ def _assert_same_acq(a: store_acq.StoredAcq, b: store_acq.StoredAcq) -> None:
 
 
 def _assert_same_frf(a, b) -> None:
-    """b equals a on a's defined lines (UFF and CSV carry no NaN lines)."""
-    keep = np.isfinite(a.H) & np.isfinite(a.sigma)
-    assert keep.sum() >= a.H.size - 5
+    """b equals a on a's excited, defined lines (those UFF and CSV carry)."""
+    keep = np.isfinite(a.H) & np.isfinite(a.sigma) & a.excited
     a = type(a).from_arrays(a.freq_hz[keep], a.H[keep], a.sigma[keep], coherence=a.coherence[keep])
     np.testing.assert_allclose(b.freq_hz, a.freq_hz, rtol=1e-12, atol=0)
     np.testing.assert_allclose(b.H, a.H, rtol=1e-12, atol=1e-12)
@@ -78,7 +77,7 @@ def test_uff_pyuff_finds_what_was_written_and_round_trips(run, tmp_path):
         ref = store_frf.read_frf(run, ch).frf
         s = by_id[ch]
         assert s["type"] == 58 and s["func_type"] == 4 and s["ordinate_axis_units_lab"].strip() == unit
-        keep = np.isfinite(ref.H) & np.isfinite(ref.sigma)
+        keep = np.isfinite(ref.H) & np.isfinite(ref.sigma) & ref.excited
         np.testing.assert_array_equal(s["x"], ref.freq_hz[keep])
         np.testing.assert_array_equal(s["data"], ref.H[keep])
         coh = by_id[f"{ch} coherence"]
@@ -92,6 +91,15 @@ def test_uff_pyuff_finds_what_was_written_and_round_trips(run, tmp_path):
                 "--fs-hz", 1000, "--set", "bench.m_kg=0.76") == 0
     for ch in ("primary", "secondary"):
         _assert_same_frf(store_frf.read_frf(run, ch).frf, store_frf.read_frf(new, ch).frf)
+    # fit runs on FRFs measured elsewhere: on these it finds what it finds on the run's own FRFs
+    # (same lines, same sigma, the run's secondary model and delay)
+    other = tmp_path / "refit.h5"
+    shutil.copyfile(run, other)
+    assert _cli("fit", other, "--force") == 0
+    assert _cli("fit", new, "--set", "identify.fit.secondary_model=zoh", "--set", "bench.io_delay_samples=1") == 0
+    got, ref = acc_bench.load(new).fit.as_dict(), acc_bench.load(other).fit.as_dict()
+    for key in ("k_n_per_m", "c_ns_per_m", "ku_n_per_v"):
+        assert got[key]["value"] == pytest.approx(ref[key]["value"], rel=1e-9), key
 
 
 # ----------------------------------------------------------------------------- CSV

@@ -19,7 +19,7 @@ C99: :mod:`acc_bench.codegen`).  What each format holds:
 
 Every number is written so that it reads back to the same double (17 significant digits in
 text, doubles in binary): export then import gives the same acquisitions and FRFs (UFF and CSV
-leave out the lines where H is undefined, NaN for want of input power).
+hold the lines the input drove, where H is defined).
 """
 
 from __future__ import annotations
@@ -123,9 +123,9 @@ def _acq_datasets(a: store_acq.StoredAcq) -> dict[str, tuple[np.ndarray, str]]:
 
 
 def _defined_lines(r: Any) -> Any:
-    """The FRF without its undefined lines (NaN H where the input had no power): UFF58 and a CSV
-    reader have no NaN (pyuff writes it as 0)."""
-    keep = np.isfinite(r.H) & np.isfinite(r.sigma)
+    """The FRF on the lines the input drove, where H is defined: UFF58 has no NaN (pyuff writes
+    it as 0) and neither format a mask, so a fit of the file uses the lines acc-bench's fit uses."""
+    keep = np.isfinite(r.H) & np.isfinite(r.sigma) & np.asarray(r.excited, dtype=bool)
     return dataclasses.replace(r, freq_hz=r.freq_hz[keep], H=r.H[keep], coherence=r.coherence[keep],
                                sigma=r.sigma[keep], rel_error=r.rel_error[keep], excited=r.excited[keep])
 
