@@ -68,8 +68,11 @@ def open_bench(p: Protocol, daq: str | None = None):
     if url == "sim":
         backend = open_backend("sim", config=p.sim)
     else:
-        # a UDP target enforces the safety layer's volt and slew limits itself (protocol T9)
-        limits = {"volt_max_v": p.safety.volt_max_v, "slew_max_v_per_s": p.safety.slew_max_v_per_s}
+        # a UDP target enforces the safety layer's volt and slew limits itself (protocol T9); the
+        # coil's volt limit admits the controller's saturation (evaluate.u_max_v) in closed loop
+        coil_v = max(p.safety.volt_max_v, p.evaluate.u_max_v)
+        limits = {"volt_max_v": {"shaker": p.safety.volt_max_v, "coil": coil_v},
+                  "slew_max_v_per_s": p.safety.slew_max_v_per_s}
         backend = open_backend(url, fs_hz=p.bench.fs_hz, **{**(limits if url.startswith("udp") else {}), **p.bench.daq_options})
     safe = SafeBackend(backend, safety_limits(p), fs_hz=p.bench.fs_hz)
     caps = safe.open()
