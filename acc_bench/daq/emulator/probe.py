@@ -115,6 +115,7 @@ class RawClient:
     def hello(self, timeout: float = 2.0) -> None:
         """HELLO with the shared key; the CHALLENGE gives the session key (AssertionError if none)."""
         assert self.key is not None, "a client without the key cannot open a session"
+        self.nonce, self.session_key, self.window = w.new_nonce(), None, w.ReplayWindow()
         self.send(w.HelloPacket(session_id=self.session, host_nonce=self.nonce), self.key)
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
