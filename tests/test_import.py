@@ -298,3 +298,33 @@ def test_imported_run_synthesizes_and_evaluate_predicts_without_a_bench(records,
     # shaker), Eq. 4 the continuous plant: they differ by the sampling, 5e-4 at most over 10-100 Hz
     np.testing.assert_allclose(arrays["T_predicted"], T, rtol=1e-3)
     assert np.max(np.abs(arrays["T_predicted"] / T - 1)) > 1e-6  # (and it is not Eq. 4 itself)
+
+
+def test_frf_import_refuses_a_time_record_and_a_frf_without_lines(tmp_path, capsys):
+    rng = np.random.default_rng(2)
+    write_uff(tmp_path / "t.uff", {"base_acc": rng.standard_normal(100)})
+    out = tmp_path / "f.h5"
+    assert _cli("import", tmp_path / "t.uff", "-o", out, "--frf", "primary=base_acc", "--fs-hz", FS, *SET_M) == 3
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "function type 1" in err and "not 4" in err and not out.exists()
+    import pandas as pd
+
+    pd.DataFrame({"freq_hz": [1.0, 2.0, 3.0, 4.0], "primary_db": [0.0, 1.0, np.nan, 2.0],
+                  "primary_deg": [0.0, -1.0, -2.0, -3.0]}).to_csv(tmp_path / "f.csv", index=False)
+    assert _cli("import", tmp_path / "f.csv", "-o", out, "--frf", "primary=primary", "--fs-hz", FS, *SET_M) == 3
+    assert "non-finite" in capsys.readouterr().err and not out.exists()
+
+
+def test_frf_csv_in_db_and_degrees(tmp_path):
+    """dB/deg columns: |H| = 10^(dB/20), phase in degrees (checked on a hand-made table)."""
+    import pandas as pd
+
+    from acc_bench.store import frf as store_frf
+
+    f = np.array([10.0, 20.0, 30.0, 40.0])
+    pd.DataFrame({"freq_hz": f, "sec_db": [20.0, 0.0, -20.0, 6.0], "sec_deg": [0.0, 90.0, -180.0, 45.0]}).to_csv(
+        tmp_path / "s.csv", index=False)
+    out = tmp_path / "f.h5"
+    assert _cli("import", tmp_path / "s.csv", "-o", out, "--frf", "secondary=sec", "--fs-hz", FS, *SET_M) == 0
+    H = store_frf.read_frf(out, "secondary").frf.H
+    np.testing.assert_allclose(H, [10.0, 1j, -0.1, 10 ** 0.3 * np.exp(1j * np.pi / 4)], rtol=1e-12, atol=1e-15)
