@@ -456,3 +456,19 @@ def reopen(emu: TargetEmulator, c: RawClient) -> None:
     c.send(w.LimitsPacket(volt_max_v=(10.0, 10.0), slew_max_v_per_s=(1e5, 1e5)))
     pump(emu)
     assert emu.session is not None and emu.session.session_id == c.session and emu.session.limits is not None
+
+
+def test_cli_needs_a_key_and_generates_one(tmp_path, capsys):
+    from acc_bench.cli import main
+
+    assert main(["target-emulator", "--port", "0"]) == 3
+    assert "needs --port and --key-file" in capsys.readouterr().err
+    key = tmp_path / "t.key"
+    assert main(["target-emulator", "--generate-key", str(key)]) == 0
+    assert (key.stat().st_mode & 0o777) == 0o600 and len(w.read_key_file(key)) == 32
+    assert main(["target-emulator", "--generate-key", str(key)]) == 3  # never overwritten
+    key.chmod(0o644)
+    assert main(["target-emulator", "--port", "0", "--key-file", str(key)]) == 3  # readable by others
+    assert "readable by others" in capsys.readouterr().err
+    with pytest.raises(Exception, match="needs the target's shared key"):
+        UdpBackend("127.0.0.1", 5005)
