@@ -59,6 +59,74 @@ def robust(
     emit(obj, as_json, f"/robust/{label}: " + rs.summary_text(summary))
 
 
+def tune(
+    run: RunArg,
+    draws: Annotated[int, typer.Option("--draws", min=10, help="Plants every candidate is scored on.")] = 2000,
+    seed: SeedOpt = 0,
+    spread: SpreadOpt = None,
+    mode: ModeOpt = None,
+    objective: Annotated[str, typer.Option(
+        "--objective", help="What to maximise: isolation_30_65, isolation_10_100 or resonance_reduction.")]
+        = "isolation_30_65",
+    percentile: Annotated[float, typer.Option("--percentile", min=0, max=100,
+                                              help="Percentile of the objective over the draws.")] = 5.0,
+    configuration: Annotated[str, typer.Option("--configuration",
+                                               help="Configuration scored: proposed, model_based.")] = "proposed",
+    gm_db: Annotated[float, typer.Option("--gm-db", help="Gain margin of the constraint, dB.")] = 6.0,
+    max_p: Annotated[float, typer.Option("--max-p", min=0, max=1,
+                                         help="Largest P(gain margin < GM or unstable) allowed.")] = 0.01,
+    candidates: Annotated[int, typer.Option("--candidates", min=1, help="Sobol candidates.")] = 32,
+    local: Annotated[int, typer.Option("--local", min=0, help="Perturbations around the best.")] = 16,
+    model_error: Annotated[float, typer.Option("--model-error", min=-0.9, max=0.9,
+                                               help="Design on a model with k and c scaled by (1 - E).")] = 0.0,
+    label: Annotated[str, typer.Option("--label", help="Name of the /tune group.")] = "tuned",
+    adopt: Annotated[bool, typer.Option("--adopt", metavar="",
+                                        help="Also make the tuned design /design/acc (the one evaluate and export "
+                                             "use; the old one kept as /design/before_tune).")] = False,
+    figures: Annotated[bool, typer.Option("--figures/--no-figures", metavar="",
+                                          help="Write the Pareto-front figure beside RUN.")] = True,
+    set_: SetOpt = None,
+    force: ForceOpt = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Search alpha, n, the LQR weights, q and the Luenberger speed for the best design under
+    uncertainty; writes /design/tuned and /tune/LABEL."""
+    from . import tuning
+    from .stages import robust as rs
+    from .stages import tune as ts
+
+    p = protocol_of(run, set_)
+    obj = tuning.Objective(metric=objective, percentile=percentile, configuration=configuration, gm_db=gm_db,
+                           max_p=max_p)  # type: ignore[arg-type]
+    opts = ts.TuneOptions(draws=draws, seed=seed, spread=rs.parse_spread(spread), mode=rs.parse_mode(mode),
+                          objective=obj, n_global=candidates, n_local=local, model_error=model_error, label=label,
+                          adopt=adopt)
+    prog = rs.Progress(enabled=not as_json)
+    prog.start("candidates", 1 + candidates + local)
+    try:
+        out = ts.run_tune(run, p, opts, force=force, progress=prog.advance, command=f"tune --draws {draws}"
+                          + (f" --model-error {model_error:g}" if model_error else "") + (" --adopt" if adopt else ""))
+    finally:
+        prog.stop()
+    r = out.result
+    text = ts.outcome_text(out)
+    obj_json: dict[str, Any] = {"run": str(run), "group": f"tune/{label}", "design_group": "design/tuned",
+                                "adopted": adopt, "verdict": r.verdict, "chosen": out.chosen,
+                                "baseline": dict(r.candidates[0]), "objective": r.objective[r.chosen],
+                                "constraint": r.constraint[r.chosen], "baseline_objective": r.baseline_objective,
+                                "baseline_constraint": r.baseline_constraint, "scores": out.scores,
+                                "n_candidates": len(r.candidates), "pareto": r.pareto.tolist()}
+    if figures:
+        from .plots.robust import pareto_chart
+
+        png = run.with_name(f"{run.stem}_tune_{label}.png")
+        pareto_chart(r).savefig(png, dpi=110)
+        obj_json["figure"] = str(png)
+        text += f"\n\nPareto front: {png}"
+    emit(obj_json, as_json, text)
+
+
 def register(app: typer.Typer) -> None:
-    """Add ``robust`` to the app."""
+    """Add ``robust`` and ``tune`` to the app."""
     app.command("robust")(robust)
+    app.command("tune")(tune)

@@ -57,19 +57,18 @@ def fan_chart(rec: "StoredRobust", *, names: Sequence[str] | None = None, ax: "A
 
 
 def pareto_chart(points: Any, *, ax: "Axes | None" = None) -> "Figure":
-    """The tuning trade-off: each candidate's objective against its constraint value, the feasible
-    ones filled, the Pareto front joined, the chosen and the baseline design marked.
+    """The tuning trade-off: each candidate's objective against its gain-margin quantile, the
+    feasible ones filled, the Pareto front joined, the constraint's margin dashed, the chosen and
+    the baseline (candidate 0) design marked.
 
-    ``points`` is a :class:`acc_bench.tuning.TuneResult` (``objective``, ``constraint``,
-    ``feasible``, ``pareto``, ``chosen``, ``baseline_objective``, ``baseline_constraint``,
-    ``limit``, ``objective_label``, ``constraint_label``).
+    ``points`` is a :class:`acc_bench.tuning.TuneResult`.
     """
     if ax is None:
         fig, axs = figure_grid(1, 1, (6.5, 4.2))
         ax = axs[0, 0]
     else:
         fig = ax.figure
-    x = np.asarray(points.constraint, dtype=float)
+    x = np.clip(np.asarray(points.margin, dtype=float), -20.0, None)  # unstable draws (-inf) at the left edge
     y = np.asarray(points.objective, dtype=float)
     ok = np.asarray(points.feasible, dtype=bool)
     ax.scatter(x[~ok], y[~ok], s=14, facecolors="none", edgecolors="0.5", label="infeasible")
@@ -78,11 +77,10 @@ def pareto_chart(points: Any, *, ax: "Axes | None" = None) -> "Figure":
     if front.size:
         o = front[np.argsort(x[front])]
         ax.plot(x[o], y[o], color="C0", lw=1.0, label="Pareto front")
-    ax.axvline(points.limit, color="C3", lw=0.8, ls="--", label="constraint")
-    ax.scatter([points.baseline_constraint], [points.baseline_objective], marker="s", s=40, color="0.2",
-               label="paper design")
+    ax.axvline(points.gm_db, color="C3", lw=0.8, ls="--", label="constraint")
+    ax.scatter([x[0]], [y[0]], marker="s", s=40, color="0.2", label="paper design")
     ax.scatter([x[points.chosen]], [y[points.chosen]], marker="*", s=120, color="C2", label="chosen")
-    ax.set_xlabel(points.constraint_label)
+    ax.set_xlabel(points.margin_label)
     ax.set_ylabel(points.objective_label)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)

@@ -96,6 +96,53 @@ def list_robust(path: str | Path) -> list[str]:
     return [g.rsplit("/", 1)[-1] for g in rf.list_groups(path, PARENT)]
 
 
+# ----------------------------------------------------------------------------- tune
+def write_tune(f: Any, label: str, result: Any, summary: dict[str, Any], *, replace: bool) -> None:
+    """``/tune/<label>``: every candidate's parameters (``candidates``, columns
+    :data:`acc_bench.tuning.TUNED`), ``objective``, ``constraint``, ``pareto``; attributes ``chosen``
+    and ``summary`` (JSON)."""
+    from ..tuning import TUNED
+
+    cand = np.array([[float(c[k]) for k in TUNED] for c in result.candidates])
+    rf.write_record(f, f"tune/{label}", {"candidates": cand, "objective": result.objective,
+                                         "constraint": result.constraint, "margin_db": result.margin,
+                                         "pareto": result.pareto},
+                    units={"candidates": "[rad/s, 1, 1, 1, 1, 1]", "objective": "dB", "margin_db": "dB"},
+                    attrs={"columns": json.dumps(list(TUNED)), "chosen": int(result.chosen),
+                           "limit": float(result.limit), "objective_label": result.objective_label,
+                           "constraint_label": result.constraint_label, "summary": json.dumps(plain(summary))},
+                    replace=replace)
+
+
+def read_tune(path: str | Path, label: str) -> dict[str, Any]:
+    """``/tune/<label>`` as ``{"candidates": [...dicts], "objective", "constraint", "pareto", "chosen", "summary"}``."""
+    arrays, attrs, _ = rf.read_record(path, f"tune/{label}")
+    cols = json.loads(attrs["columns"])
+    return {"candidates": [dict(zip(cols, row.tolist())) for row in arrays["candidates"]],
+            "objective": arrays["objective"], "constraint": arrays["constraint"], "margin_db": arrays["margin_db"],
+            "pareto": arrays["pareto"],
+            "chosen": int(attrs["chosen"]), "limit": float(attrs["limit"]), "summary": json.loads(attrs["summary"])}
+
+
+def write_design_group(f: Any, group_name: str, design: Any, *, source: str, summary: dict[str, Any],
+                       replace: bool) -> None:
+    """A design in ``/<group_name>`` with the layout of :func:`acc_bench.store.design.write_design`."""
+    if group_name in f and not replace:
+        raise RunFileError(f"{f.filename}: /{group_name} exists; use --force to replace it")
+    rf.write_tree(f, group_name, design.to_arrays(), replace=replace,
+                  attrs={"source": source, "fs_hz": design.fs_hz, "dt_s": design.dt_s,
+                         "summary": json.dumps(plain(dict(summary)))})
+
+
+def read_design_group(path: str | Path, group_name: str = "design/tuned") -> Any:
+    """The :class:`~acc_bench.synthesis.Design` in ``/<group_name>`` (e.g. the tuned one)."""
+    from ..synthesis import Design
+
+    if not rf.has_group(path, group_name):
+        raise RunFileError(f"{path}: has no /{group_name}; run `acc-bench tune` first")
+    return Design.from_arrays(rf.read_tree(path, group_name))
+
+
 def check_label(label: str) -> str:
     """A label is one path component of letters, digits, ``_``, ``-``, ``.``."""
     import re
