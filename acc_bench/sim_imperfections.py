@@ -10,7 +10,9 @@ this module):
     Coulomb friction of a guide or bushing, ``F_c sign(v)`` on the relative velocity
     ``v = y' - y_d'``, smoothed as ``F_c tanh(v / v_s)`` with ``v_s =
     sim.nonlinear.friction_smoothing_mps`` (default 1 mm/s) so that the explicit update below
-    stays stable (``F_c dt / (m v_s) << 1``).
+    stays stable (``F_c dt / (m v_s) << 1``).  Below ``v_s`` the smoothed friction is a viscous
+    damper ``c_eq = F_c / v_s`` (0.01 N at 1 mm/s: 10 N s/m, as much as the isolator's own c): at
+    small drive levels it adds damping rather than sticking.
 ``sim.nonlinear.coil_half_stroke_m``
     A voice coil whose force factor falls with stroke as the coil leaves the magnet gap:
     ``k_u(x) = k_u / (1 + (x / x_half)^2)`` (half the force at ``|x| = x_half``).

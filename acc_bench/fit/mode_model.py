@@ -158,17 +158,29 @@ def _solve(lines, ctx, start: np.ndarray, free: Sequence[int]):
 
 def _mode_starts(lines: Sequence[_Lines], ctx: _ModeContext, sdof: np.ndarray, band: tuple[float, float],
                  fn_hz: float) -> list[np.ndarray]:
-    """Grid starts (f_h, mu) around the SDOF values, best three by starting cost."""
+    """Grid starts (f_h, zeta_h, mu) around the SDOF values, best four by starting cost.
+
+    The f_h grid steps by 2.5 % (a lightly damped mode in the band is a feature a few percent
+    wide) from 1.2 f_n to 4 times the band's top, plus the frequencies of the SDOF fit's largest
+    residuals above 1.2 f_n (where an in-band mode shows itself).
+    """
     lo = max(1.2 * fn_hz, band[0])
     hi = max(4.0 * band[1], 2 * lo)
-    starts = [np.array([sdof[0], sdof[1], sdof[2], fh, 0.02, mu])
-              for fh in np.geomspace(lo, hi, 14) for mu in (0.02, 0.1, 0.3)]
+    grid = list(np.geomspace(lo, hi, max(8, int(math.ceil(math.log(hi / lo) / math.log(1.025))))))
+    for ln in lines:
+        G = mode_response(ln.channel, ln.freq_hz, ctx, np.array([sdof[0], sdof[1], sdof[2], 1e3 * hi, 0.02, 1e-9]))
+        r = np.abs((ln.H - G) / ln.sigma)
+        r[ln.freq_hz < lo] = 0.0
+        if np.any(r > 0):
+            grid.append(float(ln.freq_hz[int(np.argmax(r))]))
+    starts = [np.array([sdof[0], sdof[1], sdof[2], fh, zh, mu])
+              for fh in grid for zh in (0.01, 0.05) for mu in (0.02, 0.1, 0.3)]
     costs = []
     for th in starts:
         r = _residuals(lines, ctx, th)
         costs.append(float(r @ r) if np.all(np.isfinite(r)) else math.inf)
     order = np.argsort(costs)
-    return [starts[i] for i in order[:3] if math.isfinite(costs[i])]
+    return [starts[i] for i in order[:4] if math.isfinite(costs[i])]
 
 
 def _covariance(J: np.ndarray, theta_free: np.ndarray, names: Sequence[str]) -> np.ndarray:

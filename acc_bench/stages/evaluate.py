@@ -147,6 +147,12 @@ def run_evaluate(path: Path, p: Protocol, opts: EvalOptions, *, daq: str | None 
         notes.append(sizing.message())
         sweep = sweep_sizing.scaled(sweep, sizing.scale)
     if url == "sim":
+        from ..sim_imperfections import closed_loop_ignored
+
+        ignored = closed_loop_ignored(cfg)
+        if ignored:  # the closed-loop simulation is linear (acc_bench.sim_imperfections)
+            notes.append("the closed-loop simulation is linear and leaves out " + ", ".join(ignored)
+                         + " (identify sees them)")
         runner = _sim_runner(cfg, sweep, sizing, noise=opts.noise, rng=rng if opts.noise else None,
                              n_transient_periods=p.evaluate.sweep.n_transient_periods, notes=notes, progress=say)
         evaluation = metrics.evaluate_configurations(cfg, configs, sweep, resonance_hz=resonance, noise=opts.noise,
