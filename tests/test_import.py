@@ -328,3 +328,32 @@ def test_frf_csv_in_db_and_degrees(tmp_path):
     assert _cli("import", tmp_path / "s.csv", "-o", out, "--frf", "secondary=sec", "--fs-hz", FS, *SET_M) == 0
     H = store_frf.read_frf(out, "secondary").frf.H
     np.testing.assert_allclose(H, [10.0, 1j, -0.1, 10 ** 0.3 * np.exp(1j * np.pi / 4)], rtol=1e-12, atol=1e-15)
+
+
+def test_mat_structs_and_matrix_columns_and_a_csv_unit_row(tmp_path):
+    """Channels as MATLAB users save them (a struct's fields, a matrix's columns, 1-based) and a
+    logger's CSV with the units in the row under the header."""
+    import h5py
+    import scipy.io
+
+    rng = np.random.default_rng(3)
+    X = rng.standard_normal((3000, 2))
+    scipy.io.savemat(tmp_path / "s.mat", {"rec": {"acc": X, "fs": FS}})
+    with h5py.File(tmp_path / "m.mat", "w", userblock_size=512) as f:
+        f.create_dataset("data", data=X.T)  # MATLAB's 3000 x 2 matrix, stored transposed
+        f.create_dataset("fs_hz", data=np.array([[FS]]))
+    with open(tmp_path / "m.mat", "r+b") as fh:
+        fh.write(b"MATLAB 7.3 MAT-file".ljust(116, b" ") + b"\x00" * 8 + b"\x00\x02IM")
+    (tmp_path / "u.csv").write_text("t,a,b\ns,g,m/s^2\n" + "".join(
+        f"{i / FS!r},{float(x)!r},{float(y)!r}\n" for i, (x, y) in enumerate(X)))
+    for name, args in (("s.mat", ["--map", "base_acc=rec.acc(:,1)", "--map", "payload_acc=rec.acc(:,2)",
+                                  "--fs-hz", FS]),
+                       ("m.mat", ["--map", "base_acc=data(:,1)", "--map", "payload_acc=data(:,2)"]),
+                       ("u.csv", ["--map", "time=t", "--map", "base_acc=a", "--map", "payload_acc=b"])):
+        run = tmp_path / f"{name}.h5"
+        assert _cli("import", tmp_path / name, "-o", run, "--role", "noise", *args, *SET_M) == 0, name
+        acq = store_acq.read_latest(run, "noise")
+        scale = 9.80665 if name == "u.csv" else 1.0  # the unit row says g
+        np.testing.assert_allclose(acq.channels["base_acc"], X[:, 0] * scale, rtol=1e-15)
+        np.testing.assert_allclose(acq.channels["payload_acc"], X[:, 1], rtol=1e-15)
+        assert acq.fs_hz == FS

@@ -1,8 +1,9 @@
 """CSV and TSV recordings and FRF tables, read with pandas.
 
 A recording is a header row and one column per channel; a header may carry its unit in brackets
-or parentheses (``payload_acc [m/s^2]``, ``coil (V)``), and ``--map`` names a column by its full
-header or by the name before the unit.  The delimiter (comma, tab or semicolon) is taken from the
+or parentheses (``payload_acc [m/s^2]``, ``coil (V)``), or the row under the header may hold the
+units (a row with no number in it, as many loggers write), and ``--map`` names a column by its
+full header or by the name before the unit.  The delimiter (comma, tab or semicolon) is taken from the
 header line.  A CSV carries no rate: it comes from a mapped time column or from ``--fs-hz``.
 
 Numbers are parsed with pandas' ``round_trip`` float conversion, so a value written with 17
@@ -65,13 +66,39 @@ class CsvRecording(Recording):
     def __init__(self, path: str) -> None:
         super().__init__(path)
         self._headers, self._sep = read_header(path)
+        unit_row = self._unit_row()
+        self._skip = [1] if unit_row is not None else None
         self._by_name: dict[str, str] = {}
         self._units: dict[str, str] = {}
         for h in self._headers:
             name, unit = split_header(h)
             self._by_name[h] = h
-            self._units[h] = unit
+            self._units[h] = unit or (unit_row or {}).get(h, "")
             self._by_name.setdefault(name, h)
+
+    def _unit_row(self) -> dict[str, str] | None:
+        """The row under the header when it holds units (no cell is a number), else None."""
+        import pandas as pd
+
+        try:
+            row = pd.read_csv(self.path, sep=self._sep, nrows=1, dtype=str, keep_default_na=False,
+                              encoding="utf-8-sig")
+        except (ValueError, pd.errors.ParserError):
+            return None
+        if row.shape[0] == 0:
+            return None
+        cells = {str(c): str(v).strip() for c, v in row.iloc[0].items()}
+
+        def number(x: str) -> bool:
+            try:
+                float(x)
+                return True
+            except ValueError:
+                return False
+
+        if any(number(v) for v in cells.values()) or not any(cells.values()):
+            return None
+        return {c: v.strip("[]()") for c, v in cells.items()}
 
     def channels(self) -> dict[str, ChannelInfo]:
         return {h: ChannelInfo(h, self._units[h], None, None) for h in self._headers}
@@ -87,7 +114,7 @@ class CsvRecording(Recording):
         cols = list(dict.fromkeys(names))
         try:
             reader = pd.read_csv(self.path, sep=self._sep, usecols=cols, chunksize=size, dtype=np.float64,
-                                 **_PRECISION, encoding="utf-8-sig")
+                                 skiprows=self._skip, **_PRECISION, encoding="utf-8-sig")
             for df in reader:
                 yield {n: df[n].to_numpy(dtype=np.float64) for n in cols}
         except (ValueError, pd.errors.ParserError) as exc:

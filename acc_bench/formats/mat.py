@@ -1,6 +1,7 @@
 """MATLAB recordings: ``.mat`` v5 (scipy.io) and v7.3 (HDF5, h5py).
 
-Each channel is a numeric vector variable (``--map`` names the variable); a v7.3 file is read
+A channel is a numeric vector variable (``--map`` names it), a field of a struct
+(``rec.base``) or a column of a matrix (``data(:,2)``, 1-based as in MATLAB); a v7.3 file is read
 slice by slice from disk, a v5 file is loaded whole (the format has no partial reads).  The rate
 is taken from a scalar variable ``fs_hz``, ``fs`` or ``Fs`` when the file has one; a channel's
 unit from a char variable ``<name>_unit`` when present.
@@ -51,10 +52,26 @@ class Mat5Recording(Recording):
         self._vars = {k: v for k, v in raw.items() if not k.startswith("__")}
         self._data: dict[str, np.ndarray] = {}
         for k, v in self._vars.items():
-            vec = _vector(k, v, path)
-            if vec is not None:
-                self._data[k] = vec.astype(np.float64)
+            self._collect(k, v)
         self.file_rate_hz = self._rate()
+
+    def _collect(self, name: str, value: Any, depth: int = 0) -> None:
+        """Vectors, matrix columns and (nested) struct fields as channels."""
+        arr = np.asarray(value)
+        if arr.dtype.names and arr.size == 1 and depth < 4:
+            rec = arr.reshape(-1)[0]
+            for field in arr.dtype.names:
+                self._collect(f"{name}.{field}", rec[field], depth + 1)
+            return
+        if arr.dtype == object and arr.size == 1 and depth < 4:
+            self._collect(name, arr.reshape(-1)[0], depth + 1)
+            return
+        vec = _vector(name, arr, self.path)
+        if vec is not None:
+            self._data[name] = vec.astype(np.float64)
+        elif arr.dtype.kind in "fiu" and arr.ndim == 2 and min(arr.shape) > 1:
+            for j in range(arr.shape[1]):
+                self._data[f"{name}(:,{j + 1})"] = np.ascontiguousarray(arr[:, j], dtype=np.float64)
 
     def _rate(self) -> float | None:
         for k in RATE_VARIABLES:
@@ -88,33 +105,47 @@ class Mat73Recording(Recording):
             raise DataError(f"{path}: not a readable MAT v7.3 file ({str(exc).splitlines()[0]})") from None
         self._data: dict[str, Any] = {}
         self._units: dict[str, str] = {}
+        self._column: dict[str, int] = {}
         scalars: dict[str, float] = {}
-        for k, d in self._f.items():
-            if not isinstance(d, h5py.Dataset) or d.dtype.kind not in "fiu":
-                continue
+
+        def visit(name: str, d: Any) -> None:
+            if not isinstance(d, h5py.Dataset) or d.dtype.kind not in "fiu" or name.startswith("#"):
+                return
+            k = name.replace("/", ".")  # a struct is a group: rec/base -> rec.base
             cls = d.attrs.get("MATLAB_class", b"")
             cls = cls.decode() if isinstance(cls, bytes) else str(cls)
             if cls == "char":
                 self._units[k] = "".join(chr(c) for c in np.asarray(d[()]).reshape(-1))
-                continue
-            if d.size == 1:
+            elif d.size == 1:
                 scalars[k] = float(np.asarray(d[()]).reshape(-1)[0])
-            elif d.ndim <= 2 and (d.ndim == 1 or min(d.shape) == 1):
+            elif d.ndim == 1 or (d.ndim == 2 and min(d.shape) == 1):
                 self._data[k] = d
+            elif d.ndim == 2:  # MATLAB's N x m matrix is stored m x N: column j is HDF5 row j
+                for j in range(d.shape[0]):
+                    self._data[f"{k}(:,{j + 1})"] = d
+                    self._column[f"{k}(:,{j + 1})"] = j
+
+        self._f.visititems(visit)
         self.file_rate_hz = next((scalars[k] for k in RATE_VARIABLES if k in scalars), None)
 
+    def _length(self, name: str) -> int:
+        d = self._data[name]
+        return int(d.shape[1]) if name in self._column else int(d.size)
+
     def channels(self) -> dict[str, ChannelInfo]:
-        return {k: ChannelInfo(k, self._units.get(f"{k}_unit", ""), int(d.size), self.file_rate_hz)
-                for k, d in self._data.items()}
+        return {k: ChannelInfo(k, self._units.get(f"{k}_unit", ""), self._length(k), self.file_rate_hz)
+                for k in self._data}
 
     def _read(self, name: str, a: int, b: int) -> np.ndarray:
         d = self._data[name]
+        if name in self._column:
+            return np.asarray(d[self._column[name], a:b], dtype=np.float64)
         if d.ndim == 1:
             return np.asarray(d[a:b], dtype=np.float64)
         return np.asarray(d[:, a:b] if d.shape[0] == 1 else d[a:b, :], dtype=np.float64).reshape(-1)
 
     def chunks(self, names: Sequence[str], size: int = CHUNK_SAMPLES) -> Iterator[dict[str, np.ndarray]]:
-        n = min(int(self._data[k].size) for k in names)
+        n = min(self._length(k) for k in names)
         for a, b in slices(n, size):
             yield {k: self._read(k, a, b) for k in names}
 
