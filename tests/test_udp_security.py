@@ -431,26 +431,9 @@ def test_every_extreme_value_of_every_field_is_survived():
 
 
 def reopen(emu: TargetEmulator, c: RawClient) -> None:
-    """HELLO, the CHALLENGE read by hand, a confirming CMD and LIMITS, with the emulator pumped by hand."""
+    """HELLO, a confirming CMD and LIMITS, with the emulator pumped by hand."""
     discard(c)
-    c.nonce = w.new_nonce()
-    c.session_key = None
-    c.window = w.ReplayWindow()
-    c.send(w.HelloPacket(session_id=c.session, host_nonce=c.nonce), KEY)
-    pump(emu)
-    deadline = time.monotonic() + 2
-    while c.session_key is None and time.monotonic() < deadline:
-        try:
-            data = c.sock.recv(2048)
-        except OSError:
-            continue
-        try:
-            claim = w.decode_unverified(data)
-        except w.WireError:
-            continue
-        if isinstance(claim, w.ChallengePacket) and claim.host_nonce == c.nonce:
-            c.session_key = w.session_key(KEY, c.session, c.nonce, claim.target_nonce)
-    assert c.session_key is not None
+    c.hello(pump=lambda: pump(emu))
     c.send(w.CmdPacket(fs_hz=FS, mode=w.Mode.RESET_WATCHDOG, session_id=c.session, watchdog_ms=1000))
     pump(emu)
     c.send(w.LimitsPacket(volt_max_v=(10.0, 10.0), slew_max_v_per_s=(1e5, 1e5)))

@@ -112,11 +112,16 @@ class RawClient:
         return got
 
     # ------------------------------------------------------------------ the session
-    def hello(self, timeout: float = 2.0) -> None:
-        """HELLO with the shared key; the CHALLENGE gives the session key (AssertionError if none)."""
+    def hello(self, timeout: float = 2.0, pump: Callable[[], None] | None = None) -> None:
+        """HELLO with the shared key; the CHALLENGE gives the session key (AssertionError if none).
+
+        ``pump`` is called after sending, for a target driven by hand (no serving thread).
+        """
         assert self.key is not None, "a client without the key cannot open a session"
         self.nonce, self.session_key, self.window = w.new_nonce(), None, w.ReplayWindow()
         self.send(w.HelloPacket(session_id=self.session, host_nonce=self.nonce), self.key)
+        if pump is not None:
+            pump()
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             try:
