@@ -357,3 +357,55 @@ def test_mat_structs_and_matrix_columns_and_a_csv_unit_row(tmp_path):
         np.testing.assert_allclose(acq.channels["base_acc"], X[:, 0] * scale, rtol=1e-15)
         np.testing.assert_allclose(acq.channels["payload_acc"], X[:, 1], rtol=1e-15)
         assert acq.fs_hz == FS
+
+
+def _periodic_records(period_s: float = 1.0, n_periods: int = 8, over: int = 4, seed: int = 8):
+    """The SDOF driven by random-phase multisines (lines every 1/period_s Hz, 5-150 Hz) repeated
+    n_periods times: exactly periodic drives, the response periodic after the first period."""
+    rng = np.random.default_rng(seed)
+    fsim = FS * over
+    t = np.arange(int(period_s * fsim)) / fsim  # one period, repeated
+    lines = np.arange(5.0, 150.0 + 1e-9, 1.0 / period_s)
+
+    def multisine(rms: float) -> np.ndarray:
+        ph = rng.uniform(0, 2 * np.pi, lines.size)
+        x = np.sin(2 * np.pi * lines[:, None] * t[None, :] + ph[:, None]).sum(axis=0)
+        return np.tile(rms * x / np.std(x), n_periods)
+
+    def respond(num, den, u):
+        (b, a, _dt) = sig.cont2discrete((num, den), 1 / fsim, method="foh")
+        return sig.lfilter(np.ravel(b), a, u)
+
+    ab, v = multisine(1.0), multisine(0.5)
+    pick = slice(0, None, over)
+    nn = ab[pick].size
+    prim = {"base_acc": ab[pick] + rng.normal(0, 0.002, nn),
+            "payload_acc": respond([C, K], [M, C, K], ab)[pick] + rng.normal(0, 0.01, nn)}
+    sec = {"payload_acc": respond([KU, 0, 0], [M, C, K], v)[pick] + rng.normal(0, 0.01, nn), "coil_v": v[pick]}
+    return prim, sec
+
+
+def test_periodic_records_use_the_protocols_period_layout(tmp_path):
+    """With identify.frf.estimator = "periodic" the protocol's period_s lays the imported record
+    out in periods (the first one dropped as transient) and the periodic estimator recovers the plant."""
+    prim, sec = _periodic_records()
+    write_tdms(tmp_path / "p.tdms", prim)
+    write_tdms(tmp_path / "s.tdms", sec)
+    run = tmp_path / "run.h5"
+    periodic = ["--set", "identify.frf.estimator=periodic", "--set", "identify.primary.period_s=1.0",
+                "--set", "identify.secondary.period_s=1.0", "--set", "identify.primary.n_transient_periods=1",
+                "--set", "identify.secondary.n_transient_periods=1"]
+    assert _cli("import", tmp_path / "p.tdms", "-o", run, "--role", "primary", "--map", "base_acc=rec/base_acc",
+                "--map", "payload_acc=rec/payload_acc", *SET_M, *periodic) == 0
+    assert _cli("import", tmp_path / "s.tdms", "-o", run, "--role", "secondary", "--map",
+                "payload_acc=rec/payload_acc", "--map", "coil_v=rec/coil_v") == 0
+    exc = store_acq.read_latest(run, "primary").excitation()
+    assert (exc["period_samples"], exc["n_periods"], exc["n_transient_periods"]) == (5000, 8, 1)
+    assert _cli("frf", run) == 0 and _cli("fit", run) == 0
+    from acc_bench.store import frf as store_frf
+
+    assert store_frf.read_frf(run, "primary").frf.estimator == "periodic"
+    fit = store_fit.read_fit(run).as_dict()
+    assert fit["k_n_per_m"]["value"] == pytest.approx(K, rel=0.005)
+    assert fit["c_ns_per_m"]["value"] == pytest.approx(C, rel=0.03)
+    assert fit["ku_n_per_v"]["value"] == pytest.approx(KU, rel=0.01)
