@@ -8,18 +8,24 @@ RUN    ?= runs/demo.h5
 .PHONY: setup demo test test-fast sysdeps bench paper-figures clean
 
 $(STAMP): pyproject.toml
+	@echo "setup: creating $(VENV) and installing acc-bench with its dependencies (about 90 s the first time)"
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test,audio,ni]'
+	$(BIN)/python -m pip install --quiet --progress-bar off -e '.[test,audio,ni]'
 	@touch $(STAMP)
+	@echo "setup: done"
 
 setup: $(STAMP)
 
 # identify -> synthesize -> evaluate --report on the simulated bench
+# (each command prints one line per stage as it starts, so the demo is never silent for long)
 demo: $(STAMP)
 	@mkdir -p runs
+	@echo "demo 1/3: identify the simulated paper bench (sweeps, noise, FRFs, fit) -> $(RUN)"
 	$(BIN)/acc-bench identify protocols/paper_bench.toml -o $(RUN) --force
+	@echo "demo 2/3: design the controllers on the identified plant"
 	$(BIN)/acc-bench synthesize $(RUN) --force
+	@echo "demo 3/3: closed-loop sweeps of every configuration, metrics and the HTML report"
 	$(BIN)/acc-bench evaluate $(RUN) --report --force
 	@echo
 	@echo "Report: $(abspath $(basename $(RUN))_report/report.html)"

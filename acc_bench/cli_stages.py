@@ -139,7 +139,11 @@ def identify(
     s = ident.run_identify(lp, out, daq=daq, force=force, progress=progress_factory(not as_json),
                            command=command_line("identify"))
     if figures:
-        s["figures"] = [str(x) for x in ident.write_figures(out, lp.protocol, figures_dir(out))]
+        from . import cli_progress
+
+        with cli_progress.stages("identify", enabled=not as_json) as say:
+            say("figures")
+            s["figures"] = [str(x) for x in ident.write_figures(out, lp.protocol, figures_dir(out))]
     emit(s, as_json, _identify_table(s))
 
 

@@ -63,7 +63,14 @@ def plot_noise(
     var_u, psd_u = pretty_unit(stats.var_units), pretty_unit(stats.psd_units)
     n_show = x.size if excerpt_s is None else min(x.size, max(int(excerpt_s * fs_hz), 2))
     t = np.arange(n_show) / fs_hz
-    ax_t.plot(t, x[:n_show], "-", lw=0.3, color="0.3", label="record", rasterized=True)
+    if n_show > 4000:  # more samples than pixels: draw each pixel column's min-max (the trace as it looks)
+        nb = 2000
+        edges = np.linspace(0, n_show, nb + 1).astype(int)
+        lo = np.minimum.reduceat(x[:n_show], edges[:-1])
+        hi = np.maximum.reduceat(x[:n_show], edges[:-1])
+        ax_t.fill_between(t[edges[:-1]], lo, hi, step="post", color="0.3", lw=0, label="record (min-max per column)")
+    else:
+        ax_t.plot(t, x[:n_show], "-", lw=0.6, color="0.3", label="record")
     ax_t.set_title(f"{'whole record' if n_show == x.size else 'first'} {n_show / fs_hz:.3g} s"
                    + ("" if n_show == x.size else f" of {x.size / fs_hz:.3g} s"), fontsize=8)
     ax_t.axhline(stats.mean, color="C3", lw=1, label=f"mean {stats.mean:.3g} ± {stats.mean_stderr:.1g} {u}")
