@@ -466,9 +466,9 @@ class TargetLink:
 
     def _open_session(self) -> None:
         """HELLO (three tries) until the target's CHALLENGE gives the session key."""
-        hello = w.HelloPacket(session_id=self.session_id, host_nonce=self._host_nonce)
         for _ in range(3):
-            self.send_packet(hello)
+            self._host_nonce = w.new_nonce()  # a fresh nonce per try: a late CHALLENGE of an earlier try is dropped
+            self.send_packet(w.HelloPacket(session_id=self.session_id, host_nonce=self._host_nonce))
             until = time.monotonic() + self.timeout_s / 3
             while self.session_key is None and time.monotonic() < until:
                 time.sleep(0.002)

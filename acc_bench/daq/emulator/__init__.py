@@ -14,7 +14,7 @@ as a Speedgoat model or a microcontroller would, with the simulated bench behind
   (HELLO) or of the current session's key, from the session's address, inside its replay window;
 * **its own limits** (:mod:`.limits`): the session's volt and slew limits on both outputs, the
   longest run, the largest advance, and the spectral radius of an uploaded controller's loop;
-* **the target rules** T1-T8: CMD acceptance by session and sequence number, the wall-clock
+* **the target rules** T0-T9: sessions, CMD acceptance by sequence number, the wall-clock
   watchdog (ramp to zero in ``ramp_ms``, latched until RESET_WATCHDOG), runs with generated or
   streamed (DRIVE) excitation, telemetry in every mode, lockstep (advance on request: the run is
   bit-reproducible) and real-time pacing (by the wall clock; overruns counted), parameter
