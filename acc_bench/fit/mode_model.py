@@ -39,7 +39,8 @@ from ..frf import FRF
 from ..plant import discrete_freq_response, zoh
 from .models import _s, make_context
 from .result import ALL_NAMES, ALL_UNITS, Z95, FitResult, _derived
-from .solver import _Lines, _chi2_block, _lag1, _need_lines, _select, runs_test
+from . import solver
+from .solver import _Lines, _need_lines, _select
 
 MODE_NAMES = ALL_NAMES + ("mode_hz", "mode_zeta", "mode_mass_ratio")
 MODE_UNITS = ALL_UNITS + ("Hz", "", "")
@@ -184,39 +185,17 @@ def _mode_starts(lines: Sequence[_Lines], ctx: _ModeContext, sdof: np.ndarray, b
 
 
 def _covariance(J: np.ndarray, theta_free: np.ndarray, names: Sequence[str]) -> np.ndarray:
-    Js = J * theta_free[None, :]
-    _, sv, Vt = np.linalg.svd(Js, full_matrices=False)
-    if sv.size == 0 or sv[-1] <= sv[0] * 1e-10:
+    try:
+        return solver._covariance(J, theta_free, names)
+    except DataError:
         raise DataError(f"sdof_mode: parameters {tuple(names)} are not identifiable from the selected lines "
-                        "(the mode leaves no trace in the band): widen the band or use the sdof model")
-    cov_rel = (Vt.T / sv**2) @ Vt
-    return cov_rel * np.outer(theta_free, theta_free)
+                        "(the mode leaves no trace in the band): widen the band or use the sdof model") from None
 
 
 def _diagnostics(lines: Sequence[_Lines], ctx: _ModeContext, theta: np.ndarray, n_free: int) -> dict[str, Any]:
     """The residual diagnostics of :func:`acc_bench.fit.solver._diagnostics` for this structure."""
-    per_channel: dict[str, Any] = {}
-    worst, chi2_total = None, 0.0
-    for ln in lines:
-        z = (ln.H - mode_response(ln.channel, ln.freq_hz, ctx, theta)) / ln.sigma
-        re, im = math.sqrt(2.0) * z.real, math.sqrt(2.0) * z.imag
-        chi2 = float(re @ re + im @ im)
-        chi2_total += chi2
-        i = int(np.argmax(np.abs(z)))
-        w = {"channel": ln.channel, "freq_hz": float(ln.freq_hz[i]), "abs_residual": float(abs(z[i])), "index": i}
-        if worst is None or w["abs_residual"] > worst["abs_residual"]:
-            worst = w
-        per_channel[ln.channel] = {
-            "n_lines": int(ln.freq_hz.size), "chi2": chi2, "chi2_red_lines": chi2 / (2 * ln.freq_hz.size),
-            "runs_real": runs_test(re), "runs_imag": runs_test(im), "lag1_real": _lag1(re), "lag1_imag": _lag1(im),
-            "worst_line": w, "excluded": dict(ln.excluded), "freq_hz": ln.freq_hz, "residual": z,
-        }
-    out = _chi2_block(chi2_total, sum(2 * ln.freq_hz.size for ln in lines) - n_free)
-    lo, hi = out["chi2_red_range95"]
-    out["consistent"] = bool(lo <= out["chi2_red"] <= hi)
-    out["worst_line"] = worst
-    out["channels"] = per_channel
-    return out
+    return solver._diagnostics(lines, ctx, theta, n_free,
+                               response=lambda ch, f: mode_response(ch, f, ctx, theta))
 
 
 def fit_joint_mode(

@@ -285,12 +285,18 @@ def _chi2_block(chi2: float, dof: int) -> dict[str, Any]:
     }
 
 
-def _diagnostics(lines: Sequence[_Lines], ctx: _Context, theta: np.ndarray, n_free: int) -> dict[str, Any]:
+def _diagnostics(lines: Sequence[_Lines], ctx: Any, theta: np.ndarray, n_free: int, *,
+                 response: Callable[[str, np.ndarray], np.ndarray] | None = None) -> dict[str, Any]:
+    """Residual diagnostics; ``response(channel, freq_hz)`` gives the model (default: the SDOF
+    structure's at ``theta``, :func:`.models._response`)."""
     per_channel: dict[str, Any] = {}
     worst = None
     chi2_total = 0.0
     for ln in lines:
-        G, _ = _response(ln.channel, ln.freq_hz, ctx, theta, jac=False)
+        if response is None:
+            G, _ = _response(ln.channel, ln.freq_hz, ctx, theta, jac=False)
+        else:
+            G = response(ln.channel, ln.freq_hz)
         # normalised complex residual z = (H - G) / sigma, E|z|^2 = 1
         z = (ln.H - G) / ln.sigma
         re, im = math.sqrt(2.0) * z.real, math.sqrt(2.0) * z.imag

@@ -140,8 +140,9 @@ def plot_sensitivity(study: SensitivityStudy, *, paper: Mapping[str, float] | No
     nrow = -(-len(names) // ncol)
     fig, axes = figure_grid(nrow, ncol, (12.0, 3.6 * nrow))
     axes = np.atleast_1d(axes).ravel()
-    labels = {"fs_hz": "sample rate [Hz]", "io_delay_samples": "I/O delay [samples]", "td_r": "TD r",
-              "td_h0_samples": "TD h0 [samples at the nominal rate]", "alpha_hz": "alpha / 2 pi [Hz]"}
+    labels = {"fs_hz": "sample rate [Hz]", "io_delay_samples": "I/O delay [samples]",
+              "td_r": "TD speed factor r [m/s⁴]", "td_h0_samples": "TD h0 [samples at the nominal rate]",
+              "alpha_hz": "alpha / 2 pi [Hz]"}
     for ax, p in zip(axes, names):
         x = study.values[p]
         for c, mk in zip(CONFIGS, ("s", "o", "^")):

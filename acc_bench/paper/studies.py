@@ -326,6 +326,7 @@ class PaperResults:
     analytic: dict[str, float]
     ff_onset_factor: float
     seconds: dict[str, float]
+    sensitivity: Any = None  # acc_bench.paper.sensitivity.SensitivityStudy (the rate and the phase balance)
 
 
 # =============================================================================== helpers

@@ -341,8 +341,10 @@ def reproduction_rows(r: PaperResults) -> tuple[ReproRow, ...]:
            "feedback's damping "
            f"(c + k_u k2 = {ceff:.0f} vs c = {plant_c:.2f} N s/m, {damp_db:.1f} dB; measured {pr_red - ff_red:.1f} dB). "
            f"With the 20 % model error of Fig. 6 the feedforward removes only {ff20:.1f} dB and the ACCs "
-           f"{pr20:.1f} dB (proposed) and {mb20:.1f} dB (model-based), close to the paper's; our inference: the "
-           "paper's rig compensated its base force about as poorly as a 20 %-wrong model does here.")
+           f"{pr20:.1f} dB (proposed) and {mb20:.1f} dB (model-based), close to the paper's. But the exact model "
+           "alone reaches the paper's numbers at another sample rate (row exp_rate_phase_balance): the feedforward's "
+           "residual is a phase balance at the resonance that the rate, the delay, the TD's h0 and alpha all move, "
+           "so the gap need not be a model error.")
     add("exp_reduction_proposed", "Sec. 5.4, Fig. 11", "resonance (35 Hz) reduction, proposed ACC",
         f"{PAPER['reduction_proposed_db']:g}", PAPER["reduction_proposed_db"], pr_red, "dB",
         abs(pr_red - PAPER["reduction_proposed_db"]) <= 2.0, "|ours - paper| <= 2 dB (passive minus controlled |T| at the resonance line)",
@@ -357,6 +359,30 @@ def reproduction_rows(r: PaperResults) -> tuple[ReproRow, ...]:
         abs(gain - PAPER["reduction_gain_db"]) <= 1.5, "|ours - paper| <= 1.5 dB",
         f"without the plate mode: {_metric(r.fig11.evaluation_no_mode, 'proposed').reduction_resonance_db - _metric(r.fig11.evaluation_no_mode, 'model_based').reduction_resonance_db:.1f} dB; "
         f"at 20 % model error (Fig. 6d): {pr20 - mb20:.1f} dB.", True, ".3g")
+    sens = r.sensitivity
+    if sens is not None:  # the sample rate and the phase balance (acc_bench.paper.sensitivity)
+        fsv = sens.values["fs_hz"]
+        rp, rm = sens.reduction_db["fs_hz"]["proposed"], sens.reduction_db["fs_hz"]["model_based"]
+        res_ff = sens.residual_ff["fs_hz"]
+        P_, M_ = PAPER["reduction_proposed_db"], PAPER["reduction_model_based_db"]
+        ok = [f for f, a, b in zip(fsv, rp, rm) if abs(a - P_) <= 2.0 and abs(b - M_) <= 2.0]
+        i_nom = int(np.argmin(np.abs(fsv - sens.nominal["fs_hz"])))
+        i_best = int(np.argmin(np.abs(rp - P_) + np.abs(rm - M_)))
+        pts = ", ".join(f"{f / 1e3:g} kHz {a:.1f}/{b:.1f}" for f, a, b in zip(fsv, rp, rm))
+        d = sens.values["io_delay_samples"]
+        add("exp_rate_phase_balance", "Sec. 5.4 (the rate is not given)",
+            "the sample rate at which the exact model gives the experiment's resonance reductions",
+            f"{P_:g} / {M_:g} dB at an unstated rate", P_, float(rp[i_best]), "dB", bool(ok),
+            "rates whose exact-model reductions (proposed / model-based) are both within 2 dB of the paper's",
+            f"exact model, one sample of delay, noise-free prediction, proposed/model-based dB: {pts}; within 2 dB of "
+            f"both at {', '.join(f'{f / 1e3:g}' for f in ok) or 'no rate'} kHz (best {fsv[i_best] / 1e3:g} kHz). "
+            f"Mechanism: at the resonance the weak integrators' lead ({an['wi_lead_deg']:.1f} deg) and the lag of "
+            "the TD, the hold and the delay (each proportional to the sample period) nearly cancel at "
+            f"{sens.nominal['fs_hz'] / 1e3:g} kHz, leaving {res_ff[i_nom]:.3f} of the base force; at "
+            f"{fsv[i_best] / 1e3:g} kHz the lag is smaller and {res_ff[i_best]:.3f} is left. The delay (0-3 samples: "
+            + ", ".join(f"{v:.1f}" for v in sens.reduction_db["io_delay_samples"]["proposed"][: d.size])
+            + " dB proposed), h0 and alpha move it as much; the TD's r does not (linear regime). "
+            "Figure fig_sensitivity_rate_phase.", False, ".3g")
     imp = mpr.improvement_30_65_vs_model_based_db
     add("exp_30_65", "Sec. 5.4, Fig. 11", "over 30-65 Hz the proposed ACC is better by more than 5 dB on average",
         f"> {PAPER['improvement_30_65_db']:g}", PAPER["improvement_30_65_db"], imp, "dB", imp > PAPER["improvement_30_65_db"],

@@ -138,19 +138,22 @@ def compute(settings: Settings = FULL, *, seed: int = 1, protocol_path: Path | s
     gains = {float(q): design_from_plant(PAPER_PLANT, fs_hz=fs, R=PAPER_R, q=q, **opts).kalman.K_filter
              for q in (SIM_Q[0], SIM_Q[1], PAPER["q_experiment"])}
     analytic = timed("analytic checks", lambda: analytic_checks(cfg_sim, d_sim, design_options=opts))
+    from ..paper.sensitivity import sensitivity_study
+
+    sens = timed("sensitivity", lambda: sensitivity_study(cfg_sim, opts, R=PAPER_R, q=SIM_Q[0]))
     # |1 - (j/(1+j))^(2n)|: the weak integrators' residual at f = alpha / 2 pi
     n_wi = d_sim.feedforward.n
     onset_factor = float(abs(1.0 - (1j / (1.0 + 1j)) ** (2 * n_wi)))
     return PaperResults(settings=settings, seed=int(seed), fig3=fig3, fig4=fig4, fig6=fig6, fig8=fig8, fig9=fig9,
                         fig10=fig10, fig11=fig11, robustness=rob, lqr_paper=d_sim.lqr, design_sim=d_sim,
                         design_experiment=d_exp, kalman_gains=gains, analytic=analytic,
-                        ff_onset_factor=onset_factor, seconds=secs)
+                        ff_onset_factor=onset_factor, seconds=secs, sensitivity=sens)
 
 
 # =============================================================================== writing
 FIGURE_NAMES = ("fig03_feedforward_uncertainty", "fig04_estimation_errors", "fig06_composite_control",
                 "fig08_identification", "fig09_accelerometer_noise", "fig10_kalman_estimate",
-                "fig11_experiment_transmissibility", "fig_robustness_model_error")
+                "fig11_experiment_transmissibility", "fig_robustness_model_error", "fig_sensitivity_rate_phase")
 
 
 def build_figures(r: PaperResults) -> dict[str, Any]:
@@ -160,7 +163,12 @@ def build_figures(r: PaperResults) -> dict[str, Any]:
     figs = (pp.plot_feedforward_uncertainty(r.fig3), pp.plot_estimation_errors(r.fig4),
             pp.plot_composite_control(r.fig6), pp.plot_identification(r.fig8), pp.plot_noise_record(r.fig9),
             pp.plot_kalman_estimate(r.fig10), pp.plot_experiment(r.fig11), pp.plot_robustness(r.robustness))
-    return dict(zip(FIGURE_NAMES, figs))
+    out = dict(zip(FIGURE_NAMES, figs))
+    if r.sensitivity is not None:
+        from ..paper.sensitivity import plot_sensitivity
+
+        out["fig_sensitivity_rate_phase"] = plot_sensitivity(r.sensitivity, paper=paper_values())
+    return out
 
 
 def write_table(rows: Sequence[ReproRow], r: PaperResults, out: Path, *, elapsed_s: float | None = None) -> list[Path]:
