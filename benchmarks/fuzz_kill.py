@@ -3,7 +3,8 @@
 Each trial copies a golden-like run file (``data/golden_run.h5`` with an evaluation), starts a
 stage command through the installed entry point ``.venv/bin/acc-bench`` (frf, fit, noise,
 synthesize, evaluate, each with ``--force``, or an identify writing a new file), and sends
-SIGKILL after a random delay drawn over the command's measured duration.  Then, as a user
+SIGKILL after a random delay drawn over the command's measured duration (every other trial over
+its second half, where the transactions are).  Then, as a user
 would, it opens the file with a reader (which rolls back a journal left by the killed writer,
 with a note) and checks:
 
@@ -152,7 +153,8 @@ def main() -> int:
             d.mkdir()
             run = d / "run.h5"
             shutil.copyfile(base, run)
-            delay = float(rng.uniform(0.0, durations[command] * 1.05))
+            lo = 0.0 if i % 2 == 0 else 0.5  # every other trial in the second half, where the writes are
+            delay = float(rng.uniform(lo * durations[command], durations[command] * 1.1))
             p = subprocess.Popen([str(ENTRY), *COMMANDS[command][0](run)], stdout=subprocess.DEVNULL,
                                  stderr=subprocess.DEVNULL, env=env)
             time.sleep(delay)
@@ -161,14 +163,18 @@ def main() -> int:
                 p.send_signal(signal.SIGKILL)
             p.wait()
             counts["finished first" if finished else "killed"] += 1
+            target = run if command != "identify" else run.with_name("new.h5")
+            in_tx = target.with_name(target.name + ".journal").exists()
+            counts["inside a transaction"] += in_tx
             problems = check_after(run, command, before)
-            print(f"  #{i:02d} {command:<11} kill at {delay:5.2f} s: "
-                  f"{'finished first' if finished else 'killed'}{'; ' + '; '.join(problems) if problems else ''}",
-                  flush=True)
+            state = "finished first" if finished else "killed inside a transaction" if in_tx else "killed"
+            print(f"  #{i:02d} {command:<11} kill at {delay:5.2f} s: {state}"
+                  f"{'; ' + '; '.join(problems) if problems else ''}", flush=True)
             if problems:
                 failures.append((i, command, problems))
             shutil.rmtree(d, ignore_errors=True)
-    print(f"\n{args.trials} trials: {counts['killed']} killed mid-command, {counts['finished first']} finished first; "
+    print(f"\n{args.trials} trials: {counts['killed']} killed mid-command ({counts['inside a transaction']} inside a "
+          f"transaction, rolled back by the next reader), {counts['finished first']} finished first; "
           f"failures: {len(failures)}")
     return 1 if failures else 0
 

@@ -2,9 +2,11 @@
 
 Twenty stage commands are started at once through the installed entry point on one copy of the
 golden run file: twelve ``evaluate --label cNN`` (each writes its own group), four
-``noise --force`` and four ``frf --force``, all with ``--wait``.  Every one must exit 0, and
-every result must be there afterwards: the twelve evaluation groups, readable, and one log line
-per command (a lost update would lose its log line with it).  Without ``--wait`` a writer that
+``noise --force`` and four ``frf --force``, all with ``--wait``.  Every result of an exit-0
+command must be there afterwards: its evaluation group, readable, and its log line (a lost update
+would lose its log line with it).  An evaluate whose inputs (the stored noise) a concurrent
+``noise --force`` replaced while it computed must refuse (exit 3, "run it again") rather than
+store a result from inputs that are gone; run again, it goes through.  Without ``--wait`` a writer that
 finds the file busy exits 3 naming the holder.
 """
 
@@ -45,15 +47,25 @@ def test_twenty_concurrent_writers_lose_nothing(tmp_path):
              for c in commands]
     results = [(c, p.wait(timeout=600), p.stderr.read()) for c, p in zip(commands, procs)]
     for c, code, err in results:
-        assert code == 0, (c, code, err)
         assert all(line.startswith("acc-bench: ") for line in err.splitlines() if line.strip()), err
-    for i in range(12):
-        e = store_eval.read_evaluation(run, f"eval/c{i:02d}")
-        assert len(e.configurations) == 4
+        if c[0] in ("noise", "frf"):  # they read only the acquisitions, which nobody rewrites
+            assert code == 0, (c, code, err)
+        elif code != 0:  # an evaluate whose design inputs a concurrent noise --force replaced
+            assert code == 3 and "was changed by another command while this one read it" in err, (c, code, err)
+    ok = [c for c, code, _ in results if code == 0]
     log = rf.summary(run)["log"]
-    assert len(log) == log_before + len(commands)
+    assert len(log) == log_before + len(ok)  # one log line per exit-0 command: no update lost
     assert sum("noise" in line for line in log[log_before:]) == 4
     assert sum("frf estimator" in line for line in log[log_before:]) == 4
+    for c in ok:
+        if c[0] == "evaluate":
+            assert len(store_eval.read_evaluation(run, f"eval/{c[3]}").configurations) == 4
+    for c, code, _ in results:  # "run it again": the refused ones go through once nothing moves under them
+        if code != 0:
+            r = subprocess.run(_entry() + c, capture_output=True, text=True, env=env, check=False)
+            assert r.returncode == 0, r.stderr
+    for i in range(12):
+        assert len(store_eval.read_evaluation(run, f"eval/c{i:02d}").configurations) == 4
     assert not [p for p in tmp_path.iterdir() if ".tmp-" in p.name or ".journal" in p.name]
 
 

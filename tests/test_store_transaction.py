@@ -235,3 +235,56 @@ def test_stale_temporary_copies_are_removed_with_a_note(tmp_path, paper_protocol
     assert not stale.exists() and alive.exists()
     err = capsys.readouterr().err
     assert f"removed {stale.name}, a temporary copy left by a killed acc-bench" in err
+
+
+def test_a_signal_during_the_commit_is_held_until_the_commit_is_whole(tmp_path, paper_protocol, monkeypatch):
+    """Ctrl-C (SIGINT) arriving while the overlay is applied does not cut the commit in two: it is
+    delivered after, as a KeyboardInterrupt, and the file holds the whole transaction."""
+    import signal
+
+    path = _new(tmp_path, paper_protocol)
+    real = journal.os.pwrite
+    sent = {"n": 0}
+
+    def pwrite(fd, data, off):
+        n = real(fd, data, off)
+        if sent["n"] == 0 and journal.journal_path(path).exists() and not journal.read_journal(path).pages == ():
+            sent["n"] = 1
+            os.kill(os.getpid(), signal.SIGINT)  # mid-apply
+        return n
+
+    monkeypatch.setattr(journal.os, "pwrite", pwrite)
+    with pytest.raises(KeyboardInterrupt):
+        with rf.transaction(path, command="interrupted commit") as f:
+            rf.write_record(f, "fit/plant", {"values": np.arange(3.0)})
+    monkeypatch.undo()
+    assert sent["n"] == 1
+    assert rf.read_record(path, "fit/plant")[0]["values"].tolist() == [0.0, 1.0, 2.0]
+    assert rf.summary(path)["log"][-1].endswith("interrupted commit")
+    assert not journal.journal_path(path).exists()
+
+
+def test_an_error_in_the_middle_of_the_commit_puts_the_original_pages_back(tmp_path, paper_protocol, monkeypatch):
+    """A write error (disk full) while the overlay is applied: the journalled original pages go
+    back and the tail is cut, in this process, so the file is exactly as before."""
+    path = _new(tmp_path, paper_protocol)
+    before = path.read_bytes()
+    real = journal.os.pwrite
+    state = {"n": 0}
+
+    def pwrite(fd, data, off):
+        if journal.journal_path(path).exists() and journal.read_journal(path).pages:
+            state["n"] += 1
+            if state["n"] == 2:
+                raise OSError(28, "No space left on device")
+        return real(fd, data, off)
+
+    monkeypatch.setattr(journal.os, "pwrite", pwrite)
+    with pytest.raises(OSError, match="No space left"):
+        with rf.transaction(path, command="disk full") as f:
+            rf.write_record(f, "fit/plant", {"values": np.arange(3.0)})
+            f.attrs["x"] = 1
+    monkeypatch.undo()
+    assert state["n"] >= 2  # (the roll-back writes go through it too)
+    assert path.read_bytes() == before
+    assert not journal.journal_path(path).exists()

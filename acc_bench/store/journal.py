@@ -179,6 +179,8 @@ class OverlayFile(io.RawIOBase):
         self._size = self.base_size  # the logical size HDF5 sees
         self._pages: dict[int, bytearray] = {}
         self._pos = 0
+        #: "open", "committing" (the journal of original pages is on disk) or "committed"
+        self.state = "open"
 
     def __repr__(self) -> str:
         return str(self.path)
@@ -279,20 +281,32 @@ class OverlayFile(io.RawIOBase):
     def commit(self, info: dict[str, Any]) -> None:
         """Make the transaction durable: fsync the tail, journal the original pages, apply the
         overlay in place, fsync, delete the journal (call with the h5py file closed)."""
+        if self.state != "open":
+            raise RuntimeError(f"{self.path}: commit of a transaction that is {self.state}")
         os.fsync(self._fd)
         originals = [(k * PAGE, os.pread(self._fd, len(p), k * PAGE)) for k, p in sorted(self._pages.items())]
         write_journal(self.path, self.base_size, info, originals)
+        self.state = "committing"
         for k, p in sorted(self._pages.items()):
             os.pwrite(self._fd, bytes(p), k * PAGE)
         os.fsync(self._fd)
         _unlink(journal_path(self.path))
+        self.state = "committed"
         _fsync_dir(self.path)
         self._pages.clear()
 
     def discard(self) -> None:
-        """Forget the overlay and cut the tail: the file is exactly as before the transaction."""
+        """Undo the transaction unless it committed: forget the overlay and cut the tail, or, when
+        the commit had begun, put the journalled original pages back.  The file is then exactly
+        as before the transaction (a committed one is left alone)."""
+        if self.state == "committed":
+            return
         self._pages.clear()
-        os.ftruncate(self._fd, self.base_size)
-        os.fsync(self._fd)
-        _unlink(journal_path(self.path))
-        _fsync_dir(self.path)
+        if self.state == "committing":
+            roll_back(self.path)
+        else:
+            os.ftruncate(self._fd, self.base_size)
+            os.fsync(self._fd)
+            _unlink(journal_path(self.path))
+            _fsync_dir(self.path)
+        self.state = "discarded"

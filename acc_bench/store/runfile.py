@@ -240,7 +240,6 @@ def transaction(path: str | Path, *, command: str = "") -> Iterator[h5py.File]:
             info = {"pid": os.getpid(), "command": _lock.command_line(), "since": _utc_now()}
             fd = os.open(path, os.O_RDWR)
             overlay = _journal.OverlayFile(path, fd)
-            committed = False
             try:
                 _journal.write_journal(path, overlay.base_size, info, [])
                 f = _open_overlay(path, overlay)
@@ -259,12 +258,13 @@ def transaction(path: str | Path, *, command: str = "") -> Iterator[h5py.File]:
                     f.close()
                 with _signals_held(), _lock.commit_gate(path, exclusive=True):
                     overlay.commit(info)
-                committed = True
             finally:
-                if not committed:
-                    with _signals_held():
-                        overlay.discard()
-                os.close(fd)
+                try:
+                    if overlay.state != "committed":  # a signal delivered just after the commit changes nothing
+                        with _signals_held():
+                            overlay.discard()
+                finally:
+                    os.close(fd)
     finally:
         _forget_reads(path)
 
