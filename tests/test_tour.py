@@ -1,8 +1,8 @@
 """The README's tour, command by command, on a fresh run file: every command exits 0.
 
 The commands are read from the README itself (the indented ``acc-bench ...`` lines of the
-"A tour" section, continuation lines joined), so the tour cannot drift from what works; the
-``# or data/paper_plant.toml`` alternative is run too (a plant file's design, then evaluate on it).
+"A tour" section, continuation lines joined), so the tour cannot drift from what works; that
+includes the plant-file path (a plant file's design in its own run file, then evaluate on it).
 """
 
 from __future__ import annotations
@@ -34,16 +34,15 @@ def tour_commands() -> list[list[str]]:
 def test_the_tour_is_found():
     cmds = tour_commands()
     assert [c[0] for c in cmds[:6]] == ["protocol", "sweep", "identify", "synthesize", "evaluate", "inspect"]
+    assert ["synthesize", "data/paper_plant.toml", "-o", "runs/plant.h5"] in cmds
+    assert ["evaluate", "runs/plant.h5"] in cmds
 
 
 def test_tour_runs(tmp_path, monkeypatch, capsys):
     for name in ("protocols", "data"):
         (tmp_path / name).symlink_to(ROOT / name)
     monkeypatch.chdir(tmp_path)
-    cmds = tour_commands()
-    # the tour's alternative: a plant file's design in its own run file, then evaluate on it
-    cmds += [["synthesize", "data/paper_plant.toml", "-o", "runs/plant.h5"], ["evaluate", "runs/plant.h5"]]
-    for args in cmds:
+    for args in tour_commands():
         code = main(list(args))
         out, err = capsys.readouterr()
         assert code == 0, f"acc-bench {' '.join(args)} exited {code}: {err[-1500:]}"
