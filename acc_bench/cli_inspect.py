@@ -172,8 +172,11 @@ def protocol_check(path: ProtocolArg, set_: SetOpt = None, as_json: JsonOpt = Fa
     """Validate a protocol file without running anything; show its resolved values."""
     from . import protocol as P
 
+    from .stages.preflight import check_drives
+
     lp = P.load(path, overrides=set_ or ())
     p = lp.protocol
+    check_drives(p, str(path))  # identify's drives against the safety layer, as identify checks them
     resolved = json.loads(lp.resolved_json())
     obj = {"ok": True, "file": str(path), "name": p.name, "sha256": lp.sha256, "resolved": resolved}
     rows = _flat(resolved)

@@ -291,6 +291,9 @@ def parse_override(item: str) -> tuple[list[str], Any]:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw.strip()
+    except RecursionError:  # tomllib recurses once per nesting level: an array 1000 deep
+        raise ProtocolError(f"--set {key}: the value is nested too deeply to read "
+                            f"(at most {protocol_limits.MAX_DEPTH} levels)") from None
     return parts, value
 
 

@@ -238,6 +238,11 @@ def check_protocol(p: Protocol, where: str) -> None:
         if p.sim.higher_mode_hz is not None and not p.sim.higher_mode_hz < nyq:
             raise _fail(where, f"sim.higher_mode.hz = {p.sim.higher_mode_hz:g} Hz is not below the Nyquist "
                                f"frequency {nyq:g} Hz")
+        # the mode sits on the payload above its suspension: below f_n the payload's low-frequency
+        # motion is no longer the SDOF truth's and the fitted k, c are the coupled system's
+        if p.sim.higher_mode_hz is not None and not p.sim.higher_mode_hz > fn:
+            raise _fail(where, f"sim.higher_mode.hz = {p.sim.higher_mode_hz:g} Hz is not above the truth's "
+                               f"f_n = {fn:.4g} Hz (a higher mode of the payload)")
     # the excitations: amplitudes, periods, fades, sizes
     durations = {}
     for label, cfg in (("identify.primary", p.identify.primary), ("identify.secondary", p.identify.secondary),

@@ -125,3 +125,60 @@ def test_protocol_check_reports_the_same_line(capsys):
     err = capsys.readouterr().err.strip()
     assert err == (f"acc-bench: error: {PAPER_PROTOCOL}: identify.frf.window = 'nope' is not a scipy.signal."
                    "get_window name (e.g. 'hann', 'hamming', 'blackman', 'boxcar', 'flattop')"), err
+
+
+# ----------------------------------------------------------------------------- holes found by the fuzz
+def test_a_deep_set_value_is_one_line():
+    # benchmarks/fuzz_protocol.py: --set KEY=[[[...]]] 1000 deep was a RecursionError in tomllib
+    deep = "[" * 1000 + "]" * 1000
+    with pytest.raises(ProtocolError) as info:
+        P.loads(TEXT, where="p.toml", overrides=[f"design.kalman_q={deep}"])
+    msg = str(info.value)
+    assert "\n" not in msg and "--set design.kalman_q" in msg and "nested too deeply" in msg, msg
+
+
+def test_the_higher_mode_is_above_the_resonance():
+    # fuzz: sim.higher_mode.hz=2 ran and fitted k 5 % from the truth (the coupled system's k)
+    msg = refused(["sim.higher_mode.hz=2"])
+    assert "sim.higher_mode.hz = 2 Hz is not above the truth's f_n = 35.31 Hz" in msg, msg
+    P.loads(TEXT, overrides=["sim.higher_mode.hz=36"])
+
+
+@pytest.mark.parametrize("override, needles", [
+    # a random-phase multisine of 2.9 V RMS (below rms_max_v = 3 V) peaks at 11.3 V with seed 1
+    ("identify.secondary.amplitude_v=2.9", ["identify.secondary (random_multisine, amplitude_v = 2.9 V)",
+                                            "drive 'coil' reaches 11.27 V", "volt_max_v = 5 V",
+                                            "identify would refuse to play it"]),
+    # a 1 V sweep to 1200 Hz slews at 2 pi 1200 V/s = 7540 V/s (the fade-out leaves 6514 V/s)
+    ("identify.primary.f_stop_hz=1200", ["identify.primary (log_sweep, amplitude_v = 1 V)", "slews at 6514 V/s",
+                                         "slew_max_v_per_s = 5000 V/s"]),
+])
+def test_drives_the_safety_layer_would_refuse(tmp_path, override, needles, capsys):
+    from acc_bench.stages.preflight import check_drives
+
+    p = P.loads(TEXT, overrides=[override])  # the numbers alone pass
+    with pytest.raises(ProtocolError) as info:
+        check_drives(p, "p.toml")
+    msg = str(info.value)
+    assert "\n" not in msg and msg.startswith("p.toml: "), msg
+    for needle in needles:
+        assert needle in msg, msg
+    # protocol check says the same, and identify refuses before it creates the run file
+    assert main(["protocol", "check", str(PAPER_PROTOCOL), "--set", override]) == 3
+    assert capsys.readouterr().err.strip() == f"acc-bench: error: {msg.replace('p.toml', str(PAPER_PROTOCOL), 1)}"
+    run = tmp_path / "r.h5"
+    assert main(["identify", str(PAPER_PROTOCOL), "-o", str(run), "--no-figures", "--set", override]) == 3
+    assert not run.exists()
+
+
+def test_the_paper_drives_pass_and_the_preflight_builds_what_identify_plays():
+    from acc_bench.daq.safety import apply_limits
+    from acc_bench.stages import identify as ident
+    from acc_bench.stages.preflight import check_drives
+
+    p = P.loads(TEXT)
+    check_drives(p, "p.toml")
+    # the secondary drive's real crest factor with seed 1: below the 5 V / 0.2 V = 25 the limits allow
+    sig = ident.with_tail(ident.build_excitation(p.identify.secondary, p.bench.fs_hz, ident.excitation_rng(1, 1)))
+    played = apply_limits({"coil": sig}, ident.safety_limits(p), p.bench.fs_hz)["coil"]
+    assert 0.5 < abs(played).max() < 5.0

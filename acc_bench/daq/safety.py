@@ -109,6 +109,55 @@ class SafetyLimits:
                     self.limit(name, output)
 
 
+def apply_limits(cmd: Mapping[str, np.ndarray], limits: SafetyLimits, fs_hz: float) -> dict[str, np.ndarray]:
+    """The drives ``cmd`` (output -> V, equal lengths) faded in and out and checked against ``limits``.
+
+    What :meth:`SafeBackend.prepare` plays, and what the protocol's door
+    (:mod:`acc_bench.stages.preflight`) checks before anything runs.  Raises :class:`DataError`
+    (nothing is played) when a limit is exceeded or the drive is shorter than the two ramps.
+    """
+    fs = fs_hz
+    n = len(next(iter(cmd.values())))
+    n_ramp = int(round(limits.ramp_s * fs))
+    if n < 2 * n_ramp + 1:
+        raise DataError(
+            f"drive has {n} samples, fewer than the ramp-in and ramp-out need "
+            f"(2 x ramp_s = {2 * limits.ramp_s:g} s = {2 * n_ramp} samples, plus one)"
+        )
+    w = fade(n, n_ramp)
+    out = {}
+    n_window = max(1, int(round(limits.rms_window_s * fs)))
+    for name, x in cmd.items():
+        v = x * w
+        peak = float(np.max(np.abs(v))) if n else 0.0
+        vmax = limits.limit("volt_max_v", name)
+        if peak > vmax:
+            k = int(np.argmax(np.abs(v)))
+            raise DataError(
+                f"drive {name!r} reaches {peak:.4g} V at sample {k}, beyond the safety limit "
+                f"volt_max_v = {vmax:g} V; nothing was played"
+            )
+        rms = windowed_rms(v, n_window)
+        rmax = limits.limit("rms_max_v", name)
+        if rms > rmax:
+            raise DataError(
+                f"drive {name!r} has an RMS of {rms:.4g} V over {limits.rms_window_s:g} s, beyond the "
+                f"safety limit rms_max_v = {rmax:g} V; nothing was played"
+            )
+        # slew including the steps from and back to the held 0 V
+        steps = np.abs(np.diff(np.concatenate([[0.0], v, [0.0]]))) * fs
+        slew = float(steps.max())
+        smax = limits.limit("slew_max_v_per_s", name)
+        if slew > smax:
+            k = int(np.argmax(steps))
+            raise DataError(
+                f"drive {name!r} slews at {slew:.4g} V/s near sample {k}, beyond the safety limit "
+                f"slew_max_v_per_s = {smax:g} V/s; nothing was played"
+            )
+        out[name] = v
+    return out
+
+
 def fade(n_samples: int, n_ramp: int) -> np.ndarray:
     """Fade-in/fade-out window, shape (n_samples,): ``sin^2(pi k / (2 n_ramp))`` up, mirrored down.
 
@@ -237,46 +286,7 @@ class SafeBackend:
         caps = self._require_open()
         fs = self._fs_hz
         assert fs is not None
-        cmd = check_drive(drive, tuple(caps.outputs))
-        n = len(next(iter(cmd.values())))
-        n_ramp = int(round(self.limits.ramp_s * fs))
-        if n < 2 * n_ramp + 1:
-            raise DataError(
-                f"drive has {n} samples, fewer than the ramp-in and ramp-out need "
-                f"(2 x ramp_s = {2 * self.limits.ramp_s:g} s = {2 * n_ramp} samples, plus one)"
-            )
-        w = fade(n, n_ramp)
-        out = {}
-        n_window = max(1, int(round(self.limits.rms_window_s * fs)))
-        for name, x in cmd.items():
-            v = x * w
-            peak = float(np.max(np.abs(v))) if n else 0.0
-            vmax = self.limits.limit("volt_max_v", name)
-            if peak > vmax:
-                k = int(np.argmax(np.abs(v)))
-                raise DataError(
-                    f"drive {name!r} reaches {peak:.4g} V at sample {k}, beyond the safety limit "
-                    f"volt_max_v = {vmax:g} V; nothing was played"
-                )
-            rms = windowed_rms(v, n_window)
-            rmax = self.limits.limit("rms_max_v", name)
-            if rms > rmax:
-                raise DataError(
-                    f"drive {name!r} has an RMS of {rms:.4g} V over {self.limits.rms_window_s:g} s, beyond the "
-                    f"safety limit rms_max_v = {rmax:g} V; nothing was played"
-                )
-            # slew including the steps from and back to the held 0 V
-            steps = np.abs(np.diff(np.concatenate([[0.0], v, [0.0]]))) * fs
-            slew = float(steps.max())
-            smax = self.limits.limit("slew_max_v_per_s", name)
-            if slew > smax:
-                k = int(np.argmax(steps))
-                raise DataError(
-                    f"drive {name!r} slews at {slew:.4g} V/s near sample {k}, beyond the safety limit "
-                    f"slew_max_v_per_s = {smax:g} V/s; nothing was played"
-                )
-            out[name] = v
-        return out
+        return apply_limits(check_drive(drive, tuple(caps.outputs)), self.limits, fs)
 
     def _require_open(self) -> Capabilities:
         if self._caps is None:

@@ -113,7 +113,16 @@ def build_excitation(cfg: ExcitationSpec, fs_hz: float, rng: np.random.Generator
     raise DataError(f"unknown excitation kind {cfg.kind!r}")
 
 
-def _with_tail(exc: signals.Excitation) -> np.ndarray:
+#: identify's drives in the order they are played: (the ``identify`` table, the output it drives)
+IDENTIFY_DRIVES = (("primary", "shaker"), ("secondary", "coil"))
+
+
+def excitation_rng(seed: int, index: int) -> np.random.Generator:
+    """The generator of identify's ``index``-th drive (stored as its ``rng_key``, ``100 + index``)."""
+    return np.random.default_rng([seed, 100 + index])
+
+
+def with_tail(exc: signals.Excitation) -> np.ndarray:
     """The drive plus one more period, played and discarded: the safety layer's ramp-out falls on
     it, so every analysed period is a true period of the steady state."""
     if exc.period_samples is None:
@@ -306,20 +315,22 @@ def run_identify(lp: LoadedProtocol, out: Path, *, daq: str | None = None, force
                  progress: Callable[[str], Callable[[int, int], None] | None] | None = None,
                  command: str = "identify") -> dict[str, Any]:
     """Acquire, estimate and fit; returns the summary (also written to the run file)."""
+    from .preflight import check_drives
+
     p = lp.protocol
     fs = p.bench.fs_hz
     url = daq or p.bench.daq
+    check_drives(p, lp.path)  # a drive the safety layer would refuse: one line, before any file is made
     backend, caps = open_bench(p, daq)
     try:
         truth = {"plant": backend.truth_dict()} if url == "sim" and hasattr(backend.backend, "truth_dict") else None
         path = new_run(lp, out, backend_url=url, caps=caps, truth=_plain(truth) if truth else None, force=force)
         seed = p.sim.seed if p.sim else 0
         prog = progress or (lambda label: None)
-        for i, (label, cfg, output) in enumerate((("primary", p.identify.primary, "shaker"),
-                                                   ("secondary", p.identify.secondary, "coil"))):
-            rng = np.random.default_rng([seed, 100 + i])
-            exc = build_excitation(cfg, fs, rng)
-            sig = _with_tail(exc)
+        for i, (label, output) in enumerate(IDENTIFY_DRIVES):
+            cfg = getattr(p.identify, label)
+            exc = build_excitation(cfg, fs, excitation_rng(seed, i))
+            sig = with_tail(exc)
             drive = {"shaker": np.zeros_like(sig), "coil": np.zeros_like(sig)}
             drive[output] = sig
             meta = {"kind": exc.kind, "period_samples": exc.period_samples, "n_periods": exc.n_periods,
