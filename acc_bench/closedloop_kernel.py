@@ -251,19 +251,49 @@ def _define_helpers() -> None:
 _fast_kernels: dict[tuple[int, int], object] = {}
 
 
+def kernel_flags(fp: np.ndarray, ip: np.ndarray) -> tuple[bool, ...]:
+    """The run's structure as compile-time constants of a specialised kernel: controller,
+    feedforward, TD, feedback, d_hat, current timing, full observer input, ``d = 0``, ADC
+    quantisation, time-varying gains."""
+    return (bool(ip[I_CTL]), bool(ip[I_FF]), bool(ip[I_TD]), bool(ip[I_FB]), bool(ip[I_DHAT]), bool(ip[I_CUR]),
+            bool(ip[I_FULL]), int(ip[I_DELAY]) == 0, bool(fp[F_LSB_B] > 0.0 or fp[F_LSB_P] > 0.0),
+            int(ip[I_NSEQ]) > 0)
+
+
 def fast_kernel(n_plant: int, n_ff: int):
     """The numba-compiled closed loop for ``n_plant`` bench and ``n_ff`` feedforward states.
 
-    The sizes are compile-time constants of each kernel (the small matrix loops unroll); each
-    is compiled on first use and cached on disk.
+    Returns ``f(Ap, Bp, Cp, Dp, y_sb, y_sp, n_b, n_p, fp, ip, Af, Bf, Cf, Ch, G, out, stats)``,
+    which runs the kernel specialised for the run's structure (:func:`kernel_flags`): the sizes
+    and every branch on the structure are compile-time constants, so the small matrix loops
+    unroll and the per-sample loop has no branch on the configuration (the linear proposed ACC
+    runs without the d_hat, time-varying-gain, quantiser and algebraic-loop code).  Each
+    specialisation is compiled on first use and cached on disk.
     """
     key = (int(n_plant), int(n_ff))
     if key in _fast_kernels:
         return _fast_kernels[key]
+
+    def run(Ap, Bp, Cp, Dp, y_sb, y_sp, n_b, n_p, fp, ip, Af, Bf, Cf, Ch, G, out, stats):
+        k = _specialised_kernel(key[0], key[1], kernel_flags(fp, ip))
+        k(Ap, Bp, Cp, Dp, y_sb, y_sp, n_b, n_p, fp, ip, Af, Bf, Cf, Ch, G, out, stats)
+
+    _fast_kernels[key] = run
+    return run
+
+
+_specialised: dict[tuple, object] = {}
+
+
+def _specialised_kernel(n_plant: int, n_ff: int, flags: tuple[bool, ...]):
+    key = (int(n_plant), int(n_ff), tuple(bool(f) for f in flags))
+    if key in _specialised:
+        return _specialised[key]
     import numba
 
     _define_helpers()
-    NX, NF = key
+    NX, NF = key[0], key[1]
+    HAS_CTL, USE_FF, USE_TD, USE_FB, USE_DHAT, CUR, FULL, D0, QUANT, TV = key[2]
 
     @numba.njit(cache=True, nogil=True)
     def kernel(Ap, Bp, Cp, Dp, y_sb, y_sp, n_b, n_p, fp, ip, Af, Bf, Cf, Ch, G, out, stats):  # pragma: no cover
@@ -271,13 +301,13 @@ def fast_kernel(n_plant: int, n_ff: int):
         # shaker-driven true base and payload accelerations (superposition: the bench is linear)
         n = y_sb.shape[0]
         nx = NX
-        has_ctl = ip[0] == 1
-        use_ff = ip[1] == 1
-        use_td = ip[2] == 1
-        use_fb = ip[3] == 1
-        use_dhat = ip[4] == 1
-        cur = ip[5] == 1
-        full = ip[6] == 1
+        has_ctl = HAS_CTL
+        use_ff = USE_FF
+        use_td = USE_TD
+        use_fb = USE_FB
+        use_dhat = USE_DHAT
+        cur = CUR
+        full = FULL
         d = ip[7]
         nf = NF
         nseq = ip[9]
@@ -349,7 +379,7 @@ def fast_kernel(n_plant: int, n_ff: int):
         reason = 0
         done = n
         for k in range(n):
-            uc = ring[i_ring] if d > 0 else u_prev
+            uc = u_prev if D0 else ring[i_ring]
             # y = y_shaker + C_c x_c + D_c u_coil   (base row, payload row)
             yb0 = y_sb[k]
             for j in range(nx):
@@ -359,8 +389,12 @@ def fast_kernel(n_plant: int, n_ff: int):
                 yp0 += Cp[1, j] * x[j]
             yb = yb0 + Dp[0] * uc
             yp = yp0 + Dp[1] * uc
-            mb, ob = _nb_adc(yb + n_b[k], rng_b, lsb_b, half_b)
-            mp, op = _nb_adc(yp + n_p[k], rng_p, lsb_p, half_p)
+            if QUANT:
+                mb, ob = _nb_adc(yb + n_b[k], rng_b, lsb_b, half_b)
+                mp, op = _nb_adc(yp + n_p[k], rng_p, lsb_p, half_p)
+            else:
+                mb, ob = _nb_adc(yb + n_b[k], rng_b, 0.0, 0)
+                mp, op = _nb_adc(yp + n_p[k], rng_p, 0.0, 0)
             u = 0.0
             if has_ctl:
                 ab = mb
@@ -369,7 +403,7 @@ def fast_kernel(n_plant: int, n_ff: int):
                 dh = 0.0
                 xh0 = 0.0
                 xh1 = 0.0
-                if k <= nseq:
+                if TV and k <= nseq:
                     # time-varying gains (row nseq is the steady state)
                     g0 = G[k, 0]
                     g1 = G[k, 1]
@@ -419,7 +453,7 @@ def fast_kernel(n_plant: int, n_ff: int):
                         v_ff = u_ff
                     u, xh0, xh1 = _nb_post(c0, c1, du, dd, kl0, kl1, umax, g0, g1, m00, m01, m10, m11, mk0, mk1, cur,
                                            xo0, xo1, vu, vd, mp, u_ff, v_ff, dh)
-                if d == 0:
+                if D0:
                     # algebraic loop: iterate u -> controller(ADC(y(u))) to a fixed point
                     uc = u_prev
                     it = 0
@@ -462,7 +496,7 @@ def fast_kernel(n_plant: int, n_ff: int):
                 sat_block += 1
             elif ob or op:
                 sat_block += 1
-            if d > 0:
+            if not D0:
                 ring[i_ring] = ud
                 i_ring += 1
                 if i_ring == d:
@@ -513,17 +547,116 @@ def fast_kernel(n_plant: int, n_ff: int):
         stats[5] = reason
         stats[6] = n_unc
 
-    _fast_kernels[key] = kernel
+    _specialised[key] = kernel
     return kernel
 
 
 _shaker_kernels: dict[int, object] = {}
+_modal_kernels: dict[int, object] = {}
+#: A modal form is used when its discarded off-block part is below this fraction of |A|.
+MODAL_TOL = 1e-12
+
+
+def real_modal_form(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, ...] | None:
+    """The discrete system in real modal coordinates ``x = T z``: each state couples to itself and
+    at most one partner (a complex pair ``[Re v, Im v]`` gives the block ``[[a, b], [-b, a]]``).
+
+    Returns ``(diag, off, partner, B_m, C_m)`` with ``z_i[k+1] = diag_i z_i + off_i z_partner(i) +
+    B_m,i u`` and ``y = C_m z``, or None when the eigenvectors do not give a block-diagonal form to
+    :data:`MODAL_TOL` (repeated or defective eigenvalues): the dense kernel is used then.
+    """
+    n = A.shape[0]
+    lam, V = np.linalg.eig(A)
+    cols, partner = [], []
+    used = np.zeros(n, bool)
+    for i in np.argsort(-np.abs(lam.imag)):
+        if used[i]:
+            continue
+        if abs(lam[i].imag) <= 1e-12 * max(abs(lam[i]), 1e-300):
+            used[i] = True
+            partner.append(len(cols))
+            cols.append(V[:, i].real)
+            continue
+        free = [m for m in range(n) if not used[m] and m != i]
+        if not free:
+            return None
+        j = min(free, key=lambda m: abs(lam[m] - np.conj(lam[i])))
+        used[i] = used[j] = True
+        k = len(cols)
+        partner += [k + 1, k]
+        cols += [V[:, i].real, V[:, i].imag]
+    T = np.column_stack(cols)
+    if np.linalg.cond(T) > 1e8:
+        return None
+    Am = np.linalg.solve(T, A @ T)
+    part = np.array(partner)
+    mask = np.zeros((n, n), bool)
+    mask[np.arange(n), np.arange(n)] = True
+    mask[np.arange(n), part] = True
+    if np.max(np.abs(np.where(mask, 0.0, Am))) > MODAL_TOL * np.max(np.abs(A)):
+        return None
+    diag = np.ascontiguousarray(np.diag(Am))
+    off = np.array([Am[i, part[i]] if part[i] != i else 0.0 for i in range(n)])
+    return diag, off, part.astype(np.int64), np.linalg.solve(T, B), np.ascontiguousarray(C @ T)
 
 
 def shaker_kernel(n_plant: int):
-    """Compiled response of the whole bench to the (delayed) shaker drive alone, coil at 0 V."""
+    """Response of the whole bench to the (delayed) shaker drive alone, coil at 0 V:
+    ``f(Ap, Bp, Cp, Dp, v_sh, d, y_sb, y_sp)``.
+
+    The bench is simulated in its real modal form (:func:`real_modal_form`: each state updated
+    from itself and one partner, 2 n multiply-adds a sample instead of n^2; the outputs agree with
+    the state-space recursion to rounding, ~1e-13 relative), the dense recursion when there is none.
+    """
     if n_plant in _shaker_kernels:
         return _shaker_kernels[n_plant]
+    dense = _dense_shaker_kernel(n_plant)
+    modal = _modal_shaker_kernel(n_plant)
+
+    def shaker(Ap, Bp, Cp, Dp, v_sh, d, y_sb, y_sp):
+        form = real_modal_form(np.asarray(Ap, float), np.asarray(Bp, float)[:, 0], np.asarray(Cp, float))
+        if form is None:
+            dense(Ap, Bp, Cp, Dp, v_sh, d, y_sb, y_sp)
+        else:
+            dg, off, part, Bm, Cm = form
+            modal(dg, off, part, Bm, Cm, float(Dp[0, 0]), float(Dp[1, 0]), v_sh, int(d), y_sb, y_sp)
+
+    _shaker_kernels[n_plant] = shaker
+    return shaker
+
+
+def _modal_shaker_kernel(n_plant: int):
+    if n_plant in _modal_kernels:
+        return _modal_kernels[n_plant]
+    import numba
+
+    NX = int(n_plant)
+
+    @numba.njit(cache=True, nogil=True)
+    def modal(dg, off, part, Bm, Cm, d0, d1, v_sh, d, y_sb, y_sp):  # pragma: no cover - compiled
+        z = np.zeros(NX)
+        zn = np.zeros(NX)
+        for k in range(v_sh.shape[0]):
+            ush = v_sh[k - d] if k >= d else 0.0
+            # y = C_m z + D u ;  z_i[k+1] = diag_i z_i + off_i z_partner(i) + B_m,i u
+            yb = 0.0
+            yp = 0.0
+            for j in range(NX):
+                yb += Cm[0, j] * z[j]
+                yp += Cm[1, j] * z[j]
+            y_sb[k] = yb + d0 * ush
+            y_sp[k] = yp + d1 * ush
+            for i in range(NX):
+                zn[i] = dg[i] * z[i] + off[i] * z[part[i]] + Bm[i] * ush
+            for i in range(NX):
+                z[i] = zn[i]
+
+    _modal_kernels[NX] = modal
+    return modal
+
+
+def _dense_shaker_kernel(n_plant: int):
+    """The dense recursion ``x[k+1] = A x + B u`` (used when the bench has no real modal form)."""
     import numba
 
     NX = int(n_plant)
@@ -550,5 +683,4 @@ def shaker_kernel(n_plant: int):
             for i in range(NX):
                 x[i] = xn[i]
 
-    _shaker_kernels[NX] = shaker
     return shaker

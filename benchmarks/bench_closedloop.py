@@ -18,7 +18,9 @@ Rows (samples per second, best of 3):
   both readings, both true accelerations and the coil volts), the same samples as "fast, linear".
 
 Goals (issue 4): >= 5 M samples/s and >= 30x forced_response for the linear loop, >= 1 M
-samples/s with saturation.
+samples/s with saturation; (issue 12) >= 30 M samples/s on one core and >= 100x forced_response
+for the linear loop.  The shaker pass runs in the bench's real modal form and the loop kernel is
+specialised for the run's structure (acc_bench/closedloop_kernel.py).
 """
 
 from __future__ import annotations
