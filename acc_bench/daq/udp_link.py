@@ -141,7 +141,7 @@ class TargetLink:
             key = self.key if isinstance(packet, w.HelloPacket) else self.session_key
             if key is None:
                 return seq  # no session yet: nothing but HELLO leaves
-            data = w.encode(dataclasses.replace(packet, seq=seq), key)  # numbered and tagged here
+            data = w.encode(packet, key, seq=seq)  # numbered and tagged here
             try:
                 self._sock.send(data)
             except ConnectionRefusedError:

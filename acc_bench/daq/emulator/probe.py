@@ -8,7 +8,6 @@ use it; it is not a host (no heartbeat thread, no telemetry reassembly).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import secrets
 import socket
@@ -56,7 +55,7 @@ class RawClient:
         the session key, else the shared key, else a random key: a sender without the key)."""
         self.seq = (self.seq + 1) & 0xFFFF_FFFF
         key = key or self.session_key or self.key or secrets.token_bytes(32)
-        return w.encode(dataclasses.replace(packet, seq=self.seq), key)
+        return w.encode(packet, key, seq=self.seq)
 
     def send_raw(self, data: bytes) -> None:
         self.sent.append(bytes(data))

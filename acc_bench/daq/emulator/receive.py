@@ -110,6 +110,8 @@ class Receiver:
             except OSError:
                 break
             self._inbox.append((data, addr))
+            if len(data) <= 5 or data[5] != w.PacketType.CMD:
+                continue  # only a CMD can be an ABORT (the tag is checked when it is handled)
             verdict = self.sessions.authenticate(data, addr, dry_run=True)
             if isinstance(verdict.packet, w.CmdPacket) and verdict.packet.mode == w.Mode.ABORT:
                 found = True

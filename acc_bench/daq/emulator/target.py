@@ -182,7 +182,7 @@ class TargetEmulator(Receiver):
             return
         # number the packet when it really leaves (a held-back TLM block gets a later seq),
         # tagged with the session key
-        data = w.encode(dataclasses.replace(packet, seq=self._next_seq()), key)
+        data = w.encode(packet, key, seq=self._next_seq())
         try:
             self.sock.sendto(data, addr)
         except OSError:
@@ -599,12 +599,23 @@ class TargetEmulator(Receiver):
 
     def _advance_to(self, target: int, *, interruptible: bool = True) -> None:
         """Lockstep: compute samples up to ``target`` (exclusive, at most MAX_ADVANCE_SAMPLES
-        ahead), send their telemetry (T5).  Between blocks the socket is polled: an authentic
-        ABORT ends an ``interruptible`` advance there (it is then handled as any CMD); the
-        watchdog's own ramp is not interruptible."""
+        ahead), send their telemetry (T5).  The samples are computed in chunks of whole TLM
+        blocks sized to take at most one block's period of computation (from one block up,
+        doubled while a chunk takes less than half of it, halved when it takes more),
+        and the socket is polled between chunks: an authentic ABORT ends an ``interruptible``
+        advance there (it is then handled as any CMD); the watchdog's own ramp is not
+        interruptible.  The chunking changes no sample (the plant is chunk-invariant)."""
         target = min(target, self.counter + MAX_ADVANCE_SAMPLES)
+        budget = self.tlm_block / self.fs_hz  # s: one block period
+        chunk = self.tlm_block
         while self.counter < target:
-            self._produce(min(self.tlm_block * 4, target - self.counter))
+            t0 = time.perf_counter()
+            self._produce(min(chunk, target - self.counter))
+            spent = time.perf_counter() - t0
+            if spent < budget / 2 and chunk < MAX_ADVANCE_CHUNK:
+                chunk *= 2
+            elif spent > budget and chunk > self.tlm_block:
+                chunk //= 2
             if interruptible and self._abort_waiting():
                 self.event("advance_interrupted", at=self.counter, requested=target)
                 break

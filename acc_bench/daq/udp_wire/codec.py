@@ -141,8 +141,11 @@ def _encode_payload(packet: Packet) -> tuple[PacketType, int, int, bytes]:
     raise WireError(f"cannot encode {type(packet).__name__}: not a packet of this protocol")
 
 
-def encode(packet: Packet, key: bytes) -> bytes:
+def encode(packet: Packet, key: bytes, *, seq: int | None = None) -> bytes:
     """Bytes of one datagram: header, fixed-size payload, the tag under ``key``.
+
+    ``seq`` (u32) replaces the packet's own sequence number in the header (a sender numbers a
+    packet when it leaves).
 
     Raises
     ------
@@ -150,7 +153,8 @@ def encode(packet: Packet, key: bytes) -> bytes:
         ``packet`` is not one of the packet classes.
     """
     ptype, flags, sample_index, payload = _encode_payload(packet)
-    header = struct.pack(HEADER_FORMAT, MAGIC, PROTOCOL_VERSION, ptype, flags, packet.seq, len(payload), 0, sample_index)
+    seq = packet.seq if seq is None else seq & 0xFFFF_FFFF
+    header = struct.pack(HEADER_FORMAT, MAGIC, PROTOCOL_VERSION, ptype, flags, seq, len(payload), 0, sample_index)
     return seal(header + payload, key)
 
 
