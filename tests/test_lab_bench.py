@@ -81,3 +81,31 @@ def test_sensitivity_study_shape_and_phase_balance(nominal):
     fig = plot_sensitivity(st, paper={"reduction_proposed_db": 40.5, "reduction_model_based_db": 37.0})
     assert len([a for a in fig.axes if a.get_visible()]) == 4
     assert np.all(np.isfinite(st.reduction_db["alpha_hz"]["proposed"]))
+
+
+def test_lab_rows_state_the_comparison():
+    from acc_bench.paper.lab_bench import LabBenchResult, lab_rows
+    from acc_bench.paper.table import ReproRow
+
+    lab = LabBenchResult(reduction_db={"passive": 0.0, "feedforward": 31.1, "model_based": 50.5, "proposed": 54.8},
+                         structure="sdof_mode", adequate=False, adequacy_reason="reduced chi2 11.6 above its range",
+                         nonlinearity_detected=False, nonlinearity_kind=None,
+                         identified={"k_n_per_m": 37433.0, "mode_hz": 219.99, "mode_mass_ratio": 0.0502},
+                         ignored_by_closed_loop=["sim.nonlinear.k3_n_per_m3"])
+    rows = [ReproRow(*a) for a in lab_rows(lab, paper={"reduction_proposed_db": 40.5, "reduction_model_based_db": 37.0},
+                                           exact={"proposed": 54.6, "model_based": 50.3})]
+    assert [r.id for r in rows] == ["lab_reduction_proposed", "lab_reduction_model_based"]
+    assert rows[0].ours == 54.8 and not rows[0].agree and rows[0].paper_value == 40.5
+    assert "+0.2 dB" in rows[0].reason and "leaves out sim.nonlinear.k3_n_per_m3" in rows[0].reason
+    assert "219.99" not in rows[0].reason and "220.0 Hz" in rows[0].reason
+
+
+@pytest.mark.slow
+def test_lab_bench_chain_runs():
+    from acc_bench.paper.lab_bench import run_lab_bench
+
+    lab = run_lab_bench(overrides=["identify.primary.n_periods=5", "identify.secondary.n_periods=4",
+                                   "identify.noise.duration_s=5.0", "evaluate.sweep.n_periods=5"])
+    assert lab.structure == "sdof_mode" and 215 < lab.identified["mode_hz"] < 225
+    assert set(lab.reduction_db) >= {"feedforward", "model_based", "proposed"}
+    assert lab.reduction_db["proposed"] > lab.reduction_db["feedforward"] > 0

@@ -327,6 +327,7 @@ class PaperResults:
     ff_onset_factor: float
     seconds: dict[str, float]
     sensitivity: Any = None  # acc_bench.paper.sensitivity.SensitivityStudy (the rate and the phase balance)
+    lab_bench: Any = None  # acc_bench.paper.lab_bench.LabBenchResult (the full variant only)
 
 
 # =============================================================================== helpers

@@ -359,6 +359,11 @@ def reproduction_rows(r: PaperResults) -> tuple[ReproRow, ...]:
         abs(gain - PAPER["reduction_gain_db"]) <= 1.5, "|ours - paper| <= 1.5 dB",
         f"without the plate mode: {_metric(r.fig11.evaluation_no_mode, 'proposed').reduction_resonance_db - _metric(r.fig11.evaluation_no_mode, 'model_based').reduction_resonance_db:.1f} dB; "
         f"at 20 % model error (Fig. 6d): {pr20 - mb20:.1f} dB.", True, ".3g")
+    if r.lab_bench is not None:  # the realistic lab bench (acc_bench.paper.lab_bench)
+        from .lab_bench import lab_rows
+
+        for args in lab_rows(r.lab_bench, paper=PAPER, exact={"proposed": pr_red, "model_based": mb_red}):
+            add(*args)
     sens = r.sensitivity
     if sens is not None:  # the sample rate and the phase balance (acc_bench.paper.sensitivity)
         fsv = sens.values["fs_hz"]

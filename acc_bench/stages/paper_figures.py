@@ -141,13 +141,18 @@ def compute(settings: Settings = FULL, *, seed: int = 1, protocol_path: Path | s
     from ..paper.sensitivity import sensitivity_study
 
     sens = timed("sensitivity", lambda: sensitivity_study(cfg_sim, opts, R=PAPER_R, q=SIM_Q[0]))
+    lab = None
+    if settings.name == "full":  # identify -> synthesize -> evaluate on protocols/lab_bench.toml
+        from ..paper.lab_bench import run_lab_bench
+
+        lab = timed("lab bench", lambda: run_lab_bench(seed=seed))
     # |1 - (j/(1+j))^(2n)|: the weak integrators' residual at f = alpha / 2 pi
     n_wi = d_sim.feedforward.n
     onset_factor = float(abs(1.0 - (1j / (1.0 + 1j)) ** (2 * n_wi)))
     return PaperResults(settings=settings, seed=int(seed), fig3=fig3, fig4=fig4, fig6=fig6, fig8=fig8, fig9=fig9,
                         fig10=fig10, fig11=fig11, robustness=rob, lqr_paper=d_sim.lqr, design_sim=d_sim,
                         design_experiment=d_exp, kalman_gains=gains, analytic=analytic,
-                        ff_onset_factor=onset_factor, seconds=secs, sensitivity=sens)
+                        ff_onset_factor=onset_factor, seconds=secs, sensitivity=sens, lab_bench=lab)
 
 
 # =============================================================================== writing
