@@ -123,6 +123,8 @@ def test_every_row_has_a_computed_finite_value_and_a_verdict(run):
     md = (out / "reproduction.md").read_text(encoding="utf-8")
     for r in rows:
         assert f"| {r.id} |" in md
+    # no run time in the tracked table: make paper-figures must leave the tree clean (issue 14 bug 5)
+    assert not re.search(r"seed \d+, \d+ s\)", md)
 
 
 def test_table_values_come_from_the_run(run, rows_seed2):
