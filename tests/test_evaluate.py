@@ -275,7 +275,7 @@ def test_plots_render(long_evaluation):
     es = studies.estimator_study(paper_bench(), rng=np.random.default_rng(0), duration_s=0.5)
     figs = [pe.plot_transmissibility(long_evaluation), pe.plot_transmissibility(long_evaluation, show_coherence=False),
             pe.plot_metrics(long_evaluation), pe.plot_uncertainty(st), pe.plot_estimator_study(es)]
-    n_axes = [2, 1, 2, 4, 6]
+    n_axes = [3, 2, 2, 4, 6]  # transmissibility: magnitude, measured - predicted (issue 14), coherence
     for fig, n in zip(figs, n_axes):
         assert len(fig.axes) == n
         buf = io.BytesIO()
