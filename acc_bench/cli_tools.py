@@ -69,6 +69,8 @@ def target_emulator(
     drive_buffer: Annotated[Optional[int], typer.Option("--drive-buffer", min=1, help="Drive buffer, frames.")] = None,
     log_samples: Annotated[Optional[int], typer.Option("--log-samples", min=1,
                                                        help="Samples kept for the .npz log.")] = None,
+    c_controller: Annotated[bool, typer.Option("--c-controller", help="Step each uploaded controller as its exported "
+                                                                     "C99 kernel (compiled with cc, ctypes).")] = False,
 ) -> None:
     """The emulated real-time target (docs/udp_protocol.md), on loopback, until Ctrl-C."""
     from .daq import emulator
@@ -85,6 +87,12 @@ def target_emulator(
     key = udp_wire.read_key_file(key_file)
 
     config = emulator.sim_config_from(protocol, list(set_ or ()))
+    if c_controller:  # acc_bench.daq.emulator.c_controller: read where the emulator loads a controller
+        import os
+
+        from .daq.emulator import c_controller as c_kernel
+
+        os.environ[c_kernel.ENV] = "1"
     try:
         emulator.serve(host=host, port=port, sim_config=config, loss=loss, reorder=reorder, seed=seed,
                        mode=mode.value, log_path=log, allow_remote=allow_remote,

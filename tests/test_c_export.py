@@ -105,11 +105,12 @@ def _emulator(key_file: Path, c_kernel: bool):
     import re
     import sys
 
-    env = dict(os.environ, PYTHONPATH=str(GOLDEN.parents[1]), ACC_BENCH_EMULATOR_C_CONTROLLER="1" if c_kernel else "0")
+    env = dict(os.environ, PYTHONPATH=str(GOLDEN.parents[1]))
+    env.pop("ACC_BENCH_EMULATOR_C_CONTROLLER", None)
     proc = subprocess.Popen([sys.executable, "-m", "acc_bench.cli", "target-emulator", "--port", "0", "--protocol",
                              str(GOLDEN.parents[1] / "protocols" / "paper_bench.toml"), "--set", "bench.fs_hz=1000.0",
-                             "--key-file", str(key_file)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env)
+                             "--key-file", str(key_file), *(["--c-controller"] if c_kernel else [])],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     line = proc.stdout.readline()
     m = re.search(r"udp://127\.0\.0\.1:(\d+)", line)
     if not m:

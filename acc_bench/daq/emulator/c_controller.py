@@ -1,7 +1,7 @@
 """The emulated target running the exported C99 controller (``acc-bench export --format c``).
 
-With the environment variable :data:`ENV` set to ``1`` (``ACC_BENCH_EMULATOR_C_CONTROLLER=1
-acc-bench target-emulator ...``), each controller the emulator builds from an uploaded parameter
+With ``acc-bench target-emulator --c-controller`` (which sets the environment variable
+:data:`ENV` to ``1``; ``ACC_BENCH_EMULATOR_C_CONTROLLER=1`` does the same), each controller the emulator builds from an uploaded parameter
 set is replaced, once it has passed the stability check, by :class:`CController`: the same
 design's C kernel (:mod:`acc_bench.codegen.c_controller`), compiled with the system compiler into
 a shared library and stepped through ctypes in the emulator's loop.  So an ``evaluate`` over UDP
