@@ -106,8 +106,10 @@ def tune(
     try:
         out = ts.run_tune(run, p, opts, force=force, progress=prog.advance, command=f"tune --draws {draws}"
                           + (f" --model-error {model_error:g}" if model_error else "") + (" --adopt" if adopt else ""))
-    finally:
-        prog.stop()
+    except BaseException:
+        prog.stop(failed=True)
+        raise
+    prog.stop()
     r = out.result
     text = ts.outcome_text(out)
     obj_json: dict[str, Any] = {"run": str(run), "group": f"tune/{label}", "design_group": "design/tuned",

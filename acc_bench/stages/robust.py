@@ -311,14 +311,15 @@ class Progress:
         if self._bar is not None:
             self._bar.advance(self._task, n)
 
-    def stop(self) -> None:
+    def stop(self, *, failed: bool = False) -> None:
         if not self.enabled:
             return
         if self._bar is not None:
             self._bar.stop()
             self._bar = None
         else:
-            sys.stdout.write(f"acc-bench: robust: {self._what}: done in {time.perf_counter() - self._t0:.1f} s\n")
+            word = "stopped after" if failed else "done in"
+            sys.stdout.write(f"acc-bench: robust: {self._what}: {word} {time.perf_counter() - self._t0:.1f} s\n")
             sys.stdout.flush()
 
 
@@ -356,8 +357,10 @@ def run_draws(problem: U.Problem, seed: int, n: int, *, workers: int | None = 1,
     prog.start("z-domain draws", n)
     try:
         run_tasks(_chunk_local, _chunk_task, problem, args, workers=workers, scheduler=scheduler, on_result=take)
-    finally:
-        prog.stop()
+    except BaseException:
+        prog.stop(failed=True)
+        raise
+    prog.stop()
     return acc
 
 
@@ -406,8 +409,10 @@ def run_time_domain(study: Study, seed: int, theta: np.ndarray, *, noise: bool, 
     try:
         run_tasks(_td_local, _td_task, study, [(int(seed), i, theta[i], noise) for i in range(theta.shape[0])],
                   workers=workers, scheduler=scheduler, on_result=take)
-    finally:
-        prog.stop()
+    except BaseException:
+        prog.stop(failed=True)
+        raise
+    prog.stop()
     return out
 
 
