@@ -3,8 +3,7 @@ robust tuning (:mod:`acc_bench.stages.robust`, :mod:`acc_bench.stages.tune`)."""
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import Annotated, Any
 
 import typer
 
@@ -12,12 +11,12 @@ from .cli_options import ForceOpt, JsonOpt, RunArg, SetOpt, emit, protocol_of
 
 DrawsOpt = Annotated[int, typer.Option("--draws", min=1, help="Number of plants drawn.")]
 SeedOpt = Annotated[int, typer.Option("--seed", min=0, help="Root seed of the draws.")]
-SpreadOpt = Annotated[Optional[str], typer.Option(
+SpreadOpt = Annotated[str | None, typer.Option(
     "--spread", help="Uniform +/- widening in percent, e.g. k=30,c=30,ku=10 (missing keys: 0).")]
-ModeOpt = Annotated[Optional[str], typer.Option(
+ModeOpt = Annotated[str | None, typer.Option(
     "--mode", help="An unmodelled mode every draw has: HZ,MASS_FRACTION (e.g. 180,0.05).")]
-WorkersOpt = Annotated[Optional[int], typer.Option("--workers", min=1, help="Local processes (default: all cores).")]
-SchedulerOpt = Annotated[Optional[str], typer.Option(
+WorkersOpt = Annotated[int | None, typer.Option("--workers", min=1, help="Local processes (default: all cores).")]
+SchedulerOpt = Annotated[str | None, typer.Option(
     "--scheduler", help="Run on a dask.distributed cluster: tcp://HOST:PORT of its scheduler.")]
 
 

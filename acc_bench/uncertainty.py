@@ -16,8 +16,9 @@ proposed ACC; the controllers are the design's, fixed) :func:`evaluate_draws` re
 
 * the spectral radius of the linear closed loop (:func:`acc_bench.closedloop.bench_loop_ss`);
 * gain, phase and modulus margins of the loop broken at the coil
-  (:func:`acc_bench.closedloop.bench_loop_gain`, read off as :func:`acc_bench.synthesis.loop_margins`
-  does, on a log grid of ``n_margin`` points);
+  (:func:`acc_bench.closedloop.bench_loop_gain`, read off by the rules of
+  :func:`acc_bench.synthesis.loop_margins` on a log grid of ``n_margin`` points, each crossover
+  then located on the exact loop gain: :func:`acc_bench.uncertainty_kernel.loop_margins`);
 * the transmissibility on the sweep's lines (:func:`acc_bench.closedloop.closed_loop_response`)
   and the evaluate metrics of :mod:`acc_bench.metrics` (reduction at the resonance line, mean
   |T| over 30-65 Hz and 10-100 Hz, the 10-100 Hz peak).
@@ -205,7 +206,8 @@ class BenchBasis:
 
 
 def bench_config(config: SimConfig, *, m_kg: float, mode: UnmodelledMode | None) -> SimConfig:
-    """The protocol's bench with payload mass ``m_kg`` and the unmodelled ``mode`` (None: as configured)."""
+    """The protocol's bench with the unmodelled ``mode`` (None: as configured); ``m_kg``, the
+    payload mass every draw has, enters with :func:`with_truth`."""
     cfg = config
     if mode is not None:
         cfg = dataclasses.replace(cfg, higher_mode_hz=float(mode.hz), higher_mode_mass_ratio=float(mode.mass_fraction),

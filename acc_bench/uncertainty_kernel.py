@@ -85,9 +85,9 @@ def line_metrics(mu, rs, ru, ds, du, z, zd, gsb, K, i_res, b30, b10, h_lo, h_ste
                     values[c, i, 1] += tdb
                 if b10[f]:
                     values[c, i, 2] += tdb
-                    if tdb > values[c, i, 3]:
+                    if tdb > values[c, i, 3]:  # noqa: PLR1730 - NaN leaves the peak as it is
                         values[c, i, 3] = tdb
-                if tdb != tdb or tdb == np.inf:
+                if math.isnan(tdb) or tdb == np.inf:
                     k = nb - 1
                 elif tdb == -np.inf:
                     k = 0

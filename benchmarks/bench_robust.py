@@ -28,14 +28,14 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from acc_bench import metrics  # noqa: E402
-from acc_bench import protocol as P  # noqa: E402
-from acc_bench import uncertainty as U  # noqa: E402
-from acc_bench.stages import robust as rs  # noqa: E402
-from acc_bench.stages.identify import build_excitation  # noqa: E402
-from acc_bench.synthesis import design_from_plant  # noqa: E402
+from acc_bench import metrics
+from acc_bench import protocol as P
+from acc_bench import uncertainty as U
+from acc_bench.stages import robust as rs
+from acc_bench.stages.identify import build_excitation
+from acc_bench.synthesis import design_from_plant
 
 ROOT = Path(__file__).resolve().parents[1]
 

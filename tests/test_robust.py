@@ -8,13 +8,13 @@ import shutil
 
 import numpy as np
 import pytest
+from conftest import PAPER_PROTOCOL
 
 from acc_bench import uncertainty as U
 from acc_bench.cli import main
 from acc_bench.errors import ExitStatus
 from acc_bench.store import robust as store_robust
 from acc_bench.store import runfile as rf
-from conftest import PAPER_PROTOCOL
 
 FAST_ID = ["--set", "identify.primary.n_periods=5", "--set", "identify.secondary.n_periods=5",
            "--set", "identify.noise.duration_s=2", "--set", "evaluate.sweep.period_s=2.0",

@@ -14,9 +14,9 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import PAPER_PROTOCOL, needs
 
 from acc_bench.cli import main
-from conftest import PAPER_PROTOCOL, needs
 
 FAST_ID = ["--set", "identify.primary.n_periods=5", "--set", "identify.secondary.n_periods=5",
            "--set", "identify.noise.duration_s=2", "--set", "evaluate.sweep.period_s=2.0",

@@ -7,7 +7,8 @@ nothing (the percentile curves are the stage's).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Sequence
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -22,7 +23,7 @@ if TYPE_CHECKING:  # pragma: no cover
 _COLOURS = {"passive": "0.35", "feedforward": "C0", "model_based": "C1", "proposed": "C2"}
 
 
-def fan_chart(rec: "StoredRobust", *, names: Sequence[str] | None = None, ax: "Axes | None" = None) -> "Figure":
+def fan_chart(rec: StoredRobust, *, names: Sequence[str] | None = None, ax: Axes | None = None) -> Figure:
     """Percentile bands of 20 log10 |T| over the draws, per configuration, against frequency.
 
     The outer band spans the lowest and highest stored percentiles (5-95 %), the inner one the
@@ -56,7 +57,7 @@ def fan_chart(rec: "StoredRobust", *, names: Sequence[str] | None = None, ax: "A
     return fig
 
 
-def pareto_chart(points: Any, *, ax: "Axes | None" = None) -> "Figure":
+def pareto_chart(points: Any, *, ax: Axes | None = None) -> Figure:
     """The tuning trade-off: each candidate's objective against its gain-margin quantile, the
     feasible ones filled, the Pareto front joined, the constraint's margin dashed, the chosen and
     the baseline (candidate 0) design marked.

@@ -22,7 +22,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -517,6 +517,3 @@ def summary_text(summary: dict[str, Any]) -> str:
                          f"max |time - z| dB: {diffs}")
     return "\n".join(lines)
 
-
-def iter_labels(path: Path) -> Iterator[str]:
-    yield from store_robust.list_robust(path)

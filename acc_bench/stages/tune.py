@@ -42,7 +42,7 @@ class TuneOptions:
     seed: int = 0
     spread: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mode: U.UnmodelledMode | None = None
-    objective: tuning.Objective = tuning.Objective()
+    objective: tuning.Objective = dataclasses.field(default_factory=tuning.Objective)
     n_global: int = 32
     n_local: int = 16
     model_error: float = 0.0
@@ -165,8 +165,8 @@ def outcome_text(out: TuneOutcome) -> str:
     r = out.result
     lines = [f"objective: maximise the {r.objective_label}, subject to {r.constraint_label} <= {r.limit:g}",
              f"(the trade-off axis: the {r.margin_label}, >= {r.gm_db:g} dB when the constraint holds)",
-             f"{len(r.candidates)} candidates ({np.count_nonzero(r.feasible)} feasible, "
-             f"{len(r.refused)} refused by the synthesis), Pareto front of {r.pareto.size}:", ""]
+             (f"{len(r.candidates)} candidates ({np.count_nonzero(r.feasible)} feasible, "
+              f"{len(r.refused)} refused by the synthesis), Pareto front of {r.pareto.size}:"), ""]
     lines.append(f"  {'#':>3} {'objective':>10} {'GM quantile':>12} {'P':>8}  parameters")
     for i in sorted(r.pareto.tolist(), key=lambda i: r.margin[i]):
         mark = " <- chosen" if i == r.chosen else (" <- paper design" if i == 0 else "")
