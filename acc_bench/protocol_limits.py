@@ -114,8 +114,8 @@ def excitation_duration_s(cfg: ExcitationSpec) -> float:
     """The drive's length, s, the played tail period included."""
     if cfg.kind == "random":
         return cfg.duration_s if cfg.duration_s is not None else 30.0
-    if cfg.kind == "stepped_sine":
-        return cfg.n_steps * (2 * cfg.fade_s + cfg.settle_s + cfg.dwell_s)
+    if cfg.kind == "stepped_sine":  # each dwell lengthened to whole cycles: at most half a cycle more
+        return cfg.n_steps * (2 * cfg.fade_s + cfg.settle_s + cfg.dwell_s + 0.5 / cfg.f_start_hz)
     period = excitation_period_s(cfg)
     if period is None:  # a kind this module does not know yet: no bound to state
         return 0.0

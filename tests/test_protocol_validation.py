@@ -182,3 +182,14 @@ def test_the_paper_drives_pass_and_the_preflight_builds_what_identify_plays():
     sig = ident.with_tail(ident.build_excitation(p.identify.secondary, p.bench.fs_hz, ident.excitation_rng(1, 1)))
     played = apply_limits({"coil": sig}, ident.safety_limits(p), p.bench.fs_hz)["coil"]
     assert 0.5 < abs(played).max() < 5.0
+
+
+def test_the_stepped_sine_record_is_counted_with_its_whole_cycles():
+    # test_protocol_fuzz: the door counted 253000 samples for identify's default stepped sine, which
+    # has 253085 (each dwell is lengthened to whole cycles)
+    from acc_bench.stages import identify as ident
+
+    p = P.loads(TEXT, overrides=["identify.primary.kind='stepped_sine'"])
+    cfg, fs = p.identify.primary, p.bench.fs_hz
+    n = len(ident.with_tail(ident.build_excitation(cfg, fs, ident.excitation_rng(1, 0))))
+    assert 253000 < n <= L.record_samples(L.excitation_duration_s(cfg), fs)
