@@ -80,6 +80,9 @@ class RawClient:
             except OSError:
                 return None
             if self.session_key is None:
+                challenge = self._challenge(data)
+                if challenge is not None:
+                    return challenge
                 continue
             try:
                 p = w.decode(data, self.session_key)
@@ -121,24 +124,27 @@ class RawClient:
         self.send(w.HelloPacket(session_id=self.session, host_nonce=self.nonce), self.key)
         if pump is not None:
             pump()
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            try:
-                data = self.sock.recv(2048)
-            except socket.timeout:
-                continue
-            try:
-                claim = w.decode_unverified(data)
-            except w.WireError:
-                continue
-            if not isinstance(claim, w.ChallengePacket) or claim.host_nonce != self.nonce:
-                continue
-            key = w.session_key(self.key, self.session, self.nonce, claim.target_nonce)
-            w.decode(data, key)  # raises if the tag is wrong
-            self.session_key = key
-            self.window.accept(claim.seq)
-            return
-        raise AssertionError("no CHALLENGE")
+        try:
+            self.until(lambda p: isinstance(p, w.ChallengePacket), timeout)
+        except AssertionError:
+            raise AssertionError("no CHALLENGE") from None
+
+    def _challenge(self, data: bytes) -> w.ChallengePacket | None:
+        """The CHALLENGE answering our HELLO, which sets the session key (None for anything else)."""
+        try:
+            claim = w.decode_unverified(data)
+        except w.WireError:
+            return None
+        if not isinstance(claim, w.ChallengePacket) or claim.host_nonce != self.nonce or self.key is None:
+            return None
+        key = w.session_key(self.key, self.session, self.nonce, claim.target_nonce)
+        try:
+            w.decode(data, key)
+        except w.WireError:
+            return None
+        self.session_key = key
+        self.window.accept(claim.seq)
+        return claim
 
     def cmd(self, *, watchdog_ms: int = 1000, **fields: Any) -> list:
         """One CMD (a long watchdog: this client sends no heartbeat) and what came back up to its STATUS."""
