@@ -389,9 +389,9 @@ def test_plot_frf_returns_a_figure_with_units():
     fig = plot_frf(r, fit_H=H, fit_band=(0.9 * np.abs(H), 1.1 * np.abs(H)),
                    mask=frf.select_lines(r, band_hz=(10.0, 100.0)).mask, title="secondary")
     ax_m, ax_p, ax_c = fig.get_axes()
-    assert ax_m.get_ylabel() == "|H| (dB re 1 (m/s^2)/V)"
-    assert ax_p.get_ylabel() == "phase (deg)"
-    assert ax_c.get_xlabel() == "frequency (Hz)"
+    assert ax_m.get_ylabel() == "|H| [dB re 1 (m/s²)/V]"  # one notation: [unit], m/s² (issue 14)
+    assert ax_p.get_ylabel() == "phase [deg]"
+    assert ax_c.get_xlabel() == "frequency [Hz]"
     labels = [t.get_text() for t in ax_m.get_legend().get_texts()]
     assert "fit" in labels and "measured (periodic)" in labels
     fig.savefig(io.BytesIO(), format="png")

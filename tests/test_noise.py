@@ -139,5 +139,5 @@ def test_plot_noise_draws_three_labelled_panels():
     axes = fig.get_axes()
     assert len(axes) == 3
     labels = [a.get_ylabel() for a in axes]
-    assert "x [m/s^2]" in labels and any("(m/s^2)^2/Hz" in lab for lab in labels)
+    assert "x [m/s²]" in labels and any("(m/s²)²/Hz" in lab for lab in labels)  # one notation (issue 14)
     assert all(a.get_legend() is not None for a in axes)

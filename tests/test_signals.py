@@ -238,6 +238,6 @@ def test_plot_excitation_returns_a_figure(which):
     }[which]()
     fig = plot_excitation(exc)
     axes = fig.get_axes()
-    assert axes[0].get_ylabel() == "drive (V)"
-    assert "(Hz)" in axes[1].get_ylabel() or "(Hz)" in axes[1].get_xlabel()
+    assert axes[0].get_ylabel() == "drive [V]"  # one notation: [unit] (issue 14)
+    assert "[Hz]" in axes[1].get_ylabel() or "[Hz]" in axes[1].get_xlabel()
     fig.savefig(io.BytesIO(), format="png")

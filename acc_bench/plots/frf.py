@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 from ..frf import db
-from ._figures import stacked_axes
+from ._figures import pretty_unit, stacked_axes
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
@@ -68,7 +68,7 @@ def plot_frf(
     mag = np.abs(frf.H)
     mag_db = db(mag)
     phase_deg = np.degrees(np.angle(frf.H))
-    unit = h_unit if h_unit is not None else frf.meta.get("h_unit", "-")
+    unit = pretty_unit(h_unit if h_unit is not None else frf.meta.get("h_unit", "-"))
     name = label if label is not None else f"measured ({frf.estimator})"
 
     ax_m.plot(f[rest], mag_db[rest], ".", color="0.75", ms=2, label="not used")
