@@ -295,7 +295,8 @@ def write_evaluation_report(path: Path, p: Protocol, evaluation: Evaluation, che
     ]
     sections.append(Section("Closed-loop transmissibility", blocks=blocks))
 
-    sections.append(_loops_section(p, design, outdir))
+    if p.sim is not None:  # the loops on the simulated bench (an imported run has none)
+        sections.append(_loops_section(p, design, outdir))
     sections.extend(_other_evaluations(path, current=f"eval/{opts.group}"))
     from .report_robust import robust_sections  # the Monte Carlo studies (issue 12), when stored
 
