@@ -274,6 +274,8 @@ def synthesize(
     from .stages import synthesize as synth
 
     wait_for_writers(wait)
+    from . import cli_progress
+
     notes: list[str] = []
     fig_dir: Path | None
     if source.suffix.lower() == ".toml":
@@ -306,7 +308,9 @@ def synthesize(
             notes.append(line)
     s["notes"] = notes
     if figures and fig_dir is not None:
-        s["figures"] = [str(synth.write_bode(design, fig_dir))]
+        with cli_progress.stages("synthesize", enabled=not as_json) as say:  # the design took < 1 s; the figure ~1 s
+            say("Bode figure")
+            s["figures"] = [str(synth.write_bode(design, fig_dir))]
     text = synth.table(s) + ("\n\n  figure: " + s["figures"][0] if s.get("figures") else "")
     if out is None and source.suffix.lower() == ".toml":
         text += "\n\n  note: " + notes[0]

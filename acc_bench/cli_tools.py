@@ -7,7 +7,6 @@ Registered on the app by :mod:`acc_bench.cli`; the work is in
 from __future__ import annotations
 
 import enum
-import sys
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -25,10 +24,11 @@ def paper_figures(
                                            help="Protocol for [design] and [identify].")] = PAPER_PROTOCOL_FILE,
 ) -> None:
     """The paper's figures and the reproduction table, from the simulated bench."""
+    from . import cli_progress
     from .stages import paper_figures as pf
 
-    o = pf.run(out, fast=fast, seed=seed, protocol_path=protocol,
-               progress=lambda m: print(f"  {m} ...", file=sys.stderr, flush=True))
+    with cli_progress.stages("paper-figures") as say:
+        o = pf.run(out, fast=fast, seed=seed, protocol_path=protocol, progress=say)
     n_agree = sum(r.agree for r in o.rows)
     lines = [f"{len(o.paths)} files in {out}/ ({o.elapsed_s:.1f} s); {n_agree} of {len(o.rows)} claims agree"]
     lines += [f"  {k:<20} {v:6.1f} s" for k, v in o.results.seconds.items()]

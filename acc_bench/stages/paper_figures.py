@@ -222,6 +222,8 @@ def run(out: Path | str, *, fast: bool = False, seed: int = 1, protocol_path: Pa
     res = compute(FAST if fast else FULL, seed=seed, protocol_path=protocol_path, progress=progress)
     rows = reproduction_rows(res)
     out = Path(out)
+    if progress is not None:
+        progress("drawing and saving the figures (PNG and PDF)")
     paths = write_figures(build_figures(res), out)
     # the run time goes to the terminal only: a timing line in the tracked reproduction.md would
     # dirty the tree on every run (issue 14, bug 5)
