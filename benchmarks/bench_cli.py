@@ -33,7 +33,7 @@ def _timed(args: list[str]) -> tuple[float, float]:
     """(wall seconds, child CPU seconds) of one run of ``acc-bench args``."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    proc = subprocess.run([EXE, *args], capture_output=True, text=True,
+    proc = subprocess.run([EXE, *args], capture_output=True, text=True, check=False,
                           env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)

@@ -6,9 +6,9 @@ from __future__ import annotations
 import json
 
 import pytest
+from conftest import PAPER_PROTOCOL
 
 from acc_bench.cli import main
-from conftest import PAPER_PROTOCOL
 
 pytestmark = pytest.mark.slow  # each bench runs the whole chain at the protocol's settings (5-10 s)
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 import json
 
 import pytest
+from conftest import PAPER_PROTOCOL, ROOT
 
 from acc_bench.cli import main
-from conftest import PAPER_PROTOCOL, ROOT
 
 FAST = ["--set", "identify.primary.n_periods=5", "--set", "identify.secondary.n_periods=5",
         "--set", "identify.noise.duration_s=2", "--set", "evaluate.sweep.n_periods=3", "--set",

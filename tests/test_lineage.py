@@ -3,9 +3,10 @@
 
 from __future__ import annotations
 
+from conftest import PAPER_PROTOCOL
+
 from acc_bench.cli import main
 from acc_bench.store import lineage
-from conftest import PAPER_PROTOCOL
 
 FAST = ["--set", "identify.primary.n_periods=5", "--set", "identify.secondary.n_periods=5",
         "--set", "identify.noise.duration_s=2", "--set", "evaluate.sweep.n_periods=3", "--set",

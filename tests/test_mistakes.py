@@ -4,10 +4,10 @@ and the run file is left as it was."""
 from __future__ import annotations
 
 import pytest
+from conftest import PAPER_PROTOCOL, ROOT
 
 from acc_bench.cli import main
 from acc_bench.errors import ExitStatus
-from conftest import PAPER_PROTOCOL, ROOT
 
 FAST_ID = ["--set", "identify.primary.n_periods=5", "--set", "identify.secondary.n_periods=5",
            "--set", "identify.noise.duration_s=1", "--no-figures"]
@@ -23,7 +23,7 @@ def run(tmp_path_factory):
 
 def _one_line_exit_3(capsys, args):
     code = main([str(a) for a in args])
-    out, err = capsys.readouterr()
+    _, err = capsys.readouterr()
     lines = [x for x in err.splitlines() if x.strip()]
     assert code == ExitStatus.BAD_INPUT, f"{args}: exit {code}, stderr {err!r}"
     assert len(lines) == 1 and lines[0].startswith("acc-bench: error:"), f"{args}: {err!r}"

@@ -7,6 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import PAPER_PROTOCOL
 
 from acc_bench import closedloop as cl
 from acc_bench import metrics
@@ -15,7 +16,6 @@ from acc_bench.plant import Plant
 from acc_bench.stages import sweep_sizing as ss
 from acc_bench.stages.identify import build_excitation
 from acc_bench.synthesis import design_from_plant
-from conftest import PAPER_PROTOCOL
 
 HEAVY = Plant(1.5, 1.5e5, 30.0, 3.1)
 

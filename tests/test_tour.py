@@ -11,9 +11,9 @@ import re
 import shlex
 
 import pytest
+from conftest import ROOT
 
 from acc_bench.cli import main
-from conftest import ROOT
 
 pytestmark = pytest.mark.slow  # the paper protocol at its own settings: about 30 s on a quiet machine
 
@@ -44,7 +44,7 @@ def test_tour_runs(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     for args in tour_commands():
         code = main(list(args))
-        out, err = capsys.readouterr()
+        _, err = capsys.readouterr()
         assert code == 0, f"acc-bench {' '.join(args)} exited {code}: {err[-1500:]}"
     assert (tmp_path / "runs" / "bench_report" / "report.html").exists()
     assert not (tmp_path / "data" / "paper_plant_figures").exists()

@@ -6,7 +6,8 @@ pole-zero maps.  Draws only.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Sequence
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,7 +26,7 @@ def _label(name: str) -> str:
     return configuration_label(name)
 
 
-def plot_nyquist(views: Sequence["LoopView"], *, radius: float = 3.0) -> "Figure":
+def plot_nyquist(views: Sequence[LoopView], *, radius: float = 3.0) -> Figure:
     """Nyquist curve of each feedback loop near ``-1`` (within ``radius``), with the gain margin
     (the phase crossover on the negative real axis), the phase margin (the gain crossover on the
     unit circle) and the modulus margin (the circle about ``-1`` that ``L`` touches) marked."""
@@ -63,7 +64,7 @@ def plot_nyquist(views: Sequence["LoopView"], *, radius: float = 3.0) -> "Figure
     return fig
 
 
-def plot_sensitivity(views: Sequence["LoopView"]) -> "Figure":
+def plot_sensitivity(views: Sequence[LoopView]) -> Figure:
     """|S| and |T| of each feedback loop against frequency, with the peak of |S| (1 / modulus margin) marked."""
     fb = [v for v in views if v.L is not None]
     fig, axs = figure_grid(1, 2, (11.0, 4.2), sharey=True)
@@ -88,7 +89,7 @@ def plot_sensitivity(views: Sequence["LoopView"]) -> "Figure":
     return fig
 
 
-def plot_pole_zero(views: Sequence["LoopView"], *, fs_hz: float) -> "Figure":
+def plot_pole_zero(views: Sequence[LoopView], *, fs_hz: float) -> Figure:
     """Closed-loop poles (x) and shaker-to-payload zeros (o) of each configuration in the z-plane,
     with the unit circle and an inset near z = 1 where the slow poles sit."""
     n = max(len(views), 1)

@@ -31,7 +31,7 @@ SOURCES: dict[str, tuple[tuple[str, ...], str]] = {
 }
 
 
-def _digest_value(h: "hashlib._Hash", key: str, value: Any) -> None:
+def _digest_value(h: hashlib._Hash, key: str, value: Any) -> None:
     h.update(key.encode("utf-8") + b"\0")
     if isinstance(value, str):
         h.update(b"s" + value.encode("utf-8"))
