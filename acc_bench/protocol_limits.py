@@ -26,6 +26,8 @@ import math
 import os
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from .errors import ProtocolError
 
 if TYPE_CHECKING:
@@ -208,6 +210,46 @@ def _natural_hz(k: float, m: float) -> float:
     return math.sqrt(k / m) / (2 * math.pi)
 
 
+#: the simulated accelerometers' noise may reach this many standard deviations inside the ADC range
+NOISE_SIGMAS = 4.0
+
+
+def _check_sim_sensors(p: Protocol, where: str) -> None:
+    """The simulated ADCs: the noise alone, and the coil's multisine alone, inside their ranges.
+
+    A record the ADC clips is flagged line by line, and identify then refuses it ("all lines
+    excluded"): the door says so first.  The coil's response is the RMS of the SDOF truth's
+    payload acceleration ``G(f) = k_u (2 pi f)^2 / (m |w_n^2 - w^2 + 2j zeta w_n w|)`` over the
+    multisine's lines (equal amplitudes, exact for the linear truth); an RMS beyond the range means
+    the peak is beyond it too.
+    """
+    sim = p.sim
+    assert sim is not None
+    for name, sc in sim.sensors.items():
+        reach = NOISE_SIGMAS * math.sqrt(sc.noise_var) + abs(sc.noise_mean)
+        if not reach < sc.adc_range:
+            raise _fail(where, f"sim.sensors ({name}): the noise alone (|noise_mean| + {NOISE_SIGMAS:g} x "
+                               f"sqrt(noise_var) = {reach:.3g} m/s^2) reaches the ADC range adc_range = "
+                               f"{sc.adc_range:g} m/s^2")
+    cfg, t, fs = p.identify.secondary, sim.truth, p.bench.fs_hz
+    period = excitation_period_s(cfg)
+    if cfg.kind not in ("schroeder_multisine", "random_multisine", "detection_multisine") or period is None:
+        return
+    n = max(1, round(period * fs))
+    k = np.arange(max(1, math.ceil(cfg.f_start_hz * n / fs)), math.floor(cfg.f_stop_hz * n / fs) + 1)
+    if k.size == 0:
+        return
+    w, wn = 2 * np.pi * k * fs / n, math.sqrt(t.k_n_per_m / t.m_kg)
+    zeta = t.c_ns_per_m / (2 * math.sqrt(t.k_n_per_m * t.m_kg))
+    gain = t.ku_n_per_v * w**2 / (t.m_kg * np.abs(wn**2 - w**2 + 2j * zeta * wn * w))
+    rms = cfg.amplitude_v * float(np.sqrt(np.mean(gain**2)))
+    payload = sim.sensors["payload_acc"].adc_range
+    if not rms < payload:
+        raise _fail(where, f"identify.secondary.amplitude_v = {cfg.amplitude_v:g} V (RMS) moves the simulated payload "
+                           f"at {rms:.3g} m/s^2 RMS (sim.truth.ku_n_per_v = {t.ku_n_per_v:g}), beyond the "
+                           f"payload accelerometer's adc_range = {payload:g} m/s^2: the ADC would clip it")
+
+
 def check_protocol(p: Protocol, where: str) -> None:
     """Every cross-field and physical check of a validated protocol (see the module docstring)."""
     import scipy.signal
@@ -243,6 +285,8 @@ def check_protocol(p: Protocol, where: str) -> None:
         if p.sim.higher_mode_hz is not None and not p.sim.higher_mode_hz > fn:
             raise _fail(where, f"sim.higher_mode.hz = {p.sim.higher_mode_hz:g} Hz is not above the truth's "
                                f"f_n = {fn:.4g} Hz (a higher mode of the payload)")
+    if p.sim is not None:
+        _check_sim_sensors(p, where)
     # the excitations: amplitudes, periods, fades, sizes
     durations = {}
     for label, cfg in (("identify.primary", p.identify.primary), ("identify.secondary", p.identify.secondary),

@@ -193,3 +193,25 @@ def test_the_stepped_sine_record_is_counted_with_its_whole_cycles():
     cfg, fs = p.identify.primary, p.bench.fs_hz
     n = len(ident.with_tail(ident.build_excitation(cfg, fs, ident.excitation_rng(1, 0))))
     assert 253000 < n <= L.record_samples(L.excitation_duration_s(cfg), fs)
+
+
+@pytest.mark.parametrize("override, needles", [
+    # fuzz_protocol seed 1: both passed the check, then identify refused them ("all lines excluded")
+    ("sim.sensors.noise_var=1e308", ["sim.sensors (base_acc): the noise alone", "4e+154 m/s^2", "adc_range = 100"]),
+    ("sim.truth.ku_n_per_v=2e9", ["identify.secondary.amplitude_v = 0.2 V (RMS) moves the simulated payload at 1.8e+09",
+                                  "adc_range = 100 m/s^2"]),
+])
+def test_the_simulated_adc_is_not_clipped_by_noise_or_coil_alone(override, needles):
+    msg = refused([override])
+    for needle in needles:
+        assert needle in msg, msg
+
+
+def test_the_coil_response_figure_is_the_sdof_truth():
+    # by hand: far above f_n the payload acceleration per volt is k_u / m, so a 1 kHz-only band
+    # with k_u = 100 N/V at 0.5 V RMS gives 0.5 x 100 / 0.76 = 65.8 m/s^2 (within 1 % of the line average)
+    ok = ["sim.truth.ku_n_per_v=100", "identify.secondary.amplitude_v=0.5", "identify.secondary.f_start_hz=990",
+          "identify.secondary.f_stop_hz=1000", "identify.fit.band_hz=[10,1000]", "safety.slew_max_v_per_s=1e5"]
+    P.loads(TEXT, overrides=ok)
+    msg = refused(ok[1:] + ["sim.truth.ku_n_per_v=160", "sim.sensors.adc_range=100"])  # 105 m/s^2 > 100
+    assert "moves the simulated payload at 105 m/s^2" in msg, msg
