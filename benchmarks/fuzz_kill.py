@@ -3,8 +3,9 @@
 Each trial copies a golden-like run file (``data/golden_run.h5`` with an evaluation), starts a
 stage command through the installed entry point ``.venv/bin/acc-bench`` (frf, fit, noise,
 synthesize, evaluate, each with ``--force``, or an identify writing a new file), and sends
-SIGKILL after a random delay drawn over the command's measured duration (every other trial over
-its second half, where the transactions are).  Then, as a user
+SIGKILL at a random moment: anywhere in the command's measured duration, in its second half, or
+(every third trial) 0-30 ms after one of its transactions begins (the journal appears), so that
+the kill lands in the tail writes or the commit.  Then, as a user
 would, it opens the file with a reader (which rolls back a journal left by the killed writer,
 with a note) and checks:
 
@@ -153,22 +154,29 @@ def main() -> int:
             d.mkdir()
             run = d / "run.h5"
             shutil.copyfile(base, run)
-            lo = 0.0 if i % 2 == 0 else 0.5  # every other trial in the second half, where the writes are
+            mode = ("anywhere", "second half", "in a transaction")[i % 3]
+            lo = 0.5 if mode == "second half" else 0.0
             delay = float(rng.uniform(lo * durations[command], durations[command] * 1.1))
+            target = run if command != "identify" else run.with_name("new.h5")
+            jpath = target.with_name(target.name + ".journal")
             p = subprocess.Popen([str(ENTRY), *COMMANDS[command][0](run)], stdout=subprocess.DEVNULL,
                                  stderr=subprocess.DEVNULL, env=env)
+            if mode == "in a transaction":  # the moment a transaction begins, then 0-30 ms into it
+                t0 = time.perf_counter()
+                while not jpath.exists() and p.poll() is None and time.perf_counter() - t0 < 120:
+                    time.sleep(0.001)
+                delay = float(rng.uniform(0.0, 0.03))
             time.sleep(delay)
             finished = p.poll() is not None
             if not finished:
                 p.send_signal(signal.SIGKILL)
             p.wait()
             counts["finished first" if finished else "killed"] += 1
-            target = run if command != "identify" else run.with_name("new.h5")
-            in_tx = target.with_name(target.name + ".journal").exists()
+            in_tx = jpath.exists()
             counts["inside a transaction"] += in_tx
             problems = check_after(run, command, before)
             state = "finished first" if finished else "killed inside a transaction" if in_tx else "killed"
-            print(f"  #{i:02d} {command:<11} kill at {delay:5.2f} s: {state}"
+            print(f"  #{i:02d} {command:<11} {mode:<17} kill at {delay:5.2f} s: {state}"
                   f"{'; ' + '; '.join(problems) if problems else ''}", flush=True)
             if problems:
                 failures.append((i, command, problems))
