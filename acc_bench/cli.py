@@ -38,7 +38,6 @@ app.command("paper-figures")(cli_tools.paper_figures)
 app.command("target-emulator")(cli_tools.target_emulator)
 app.command("import")(cli_interchange.import_)
 app.command("export")(cli_interchange.export)
-app.command("export")(cli_interchange.export)
 cli_robust.register(app)
 
 
