@@ -288,3 +288,18 @@ def test_an_error_in_the_middle_of_the_commit_puts_the_original_pages_back(tmp_p
     assert state["n"] >= 2  # (the roll-back writes go through it too)
     assert path.read_bytes() == before
     assert not journal.journal_path(path).exists()
+
+
+def test_a_signal_during_the_commit_is_held_even_with_other_threads_alive(tmp_path, paper_protocol, monkeypatch):
+    """The same with a background thread alive (a backend's), which the kernel may pick to take
+    the signal: the commit is still whole before the KeyboardInterrupt."""
+    import threading
+
+    stop = threading.Event()
+    threads = [threading.Thread(target=stop.wait, daemon=True) for _ in range(4)]
+    for t in threads:
+        t.start()
+    try:
+        test_a_signal_during_the_commit_is_held_until_the_commit_is_whole(tmp_path, paper_protocol, monkeypatch)
+    finally:
+        stop.set()

@@ -34,6 +34,7 @@ import json
 import os
 import platform
 import signal
+import threading
 import uuid
 from pathlib import Path
 from typing import Any, Iterator, Mapping
@@ -289,17 +290,32 @@ def _open_overlay(path: Path, overlay: _journal.OverlayFile) -> h5py.File:
 @contextlib.contextmanager
 def _signals_held() -> Iterator[None]:
     """SIGINT and SIGTERM held back for the block (a commit or a roll-back is never cut in two);
-    one that arrived meanwhile is delivered after it."""
-    sigs = {signal.SIGINT, signal.SIGTERM}
-    try:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-    except (AttributeError, ValueError, OSError):
+    one that arrived meanwhile is raised again after it, to the handlers that were in place.
+
+    The Python-level handlers are swapped (a signal mask would not do: the kernel may deliver a
+    process-directed signal to another thread, and Python runs its handler in the main thread
+    at once).  Off the main thread, where handlers cannot be set, the block runs as it is.
+    """
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
+    pending: list[int] = []
+    old: dict[int, Any] = {}
+
+    def hold(signum: int, frame: Any) -> None:
+        pending.append(signum)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        handler = signal.getsignal(sig)
+        if handler is not None:  # None: a handler set outside Python, which cannot be put back
+            old[sig] = signal.signal(sig, hold)
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        for sig in dict.fromkeys(pending):
+            signal.raise_signal(sig)
 
 
 # ----------------------------------------------------------------------------- what a stage read
