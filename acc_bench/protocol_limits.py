@@ -241,8 +241,9 @@ def _check_sim_sensors(p: Protocol, where: str) -> None:
         return
     w, wn = 2 * np.pi * k * fs / n, math.sqrt(t.k_n_per_m / t.m_kg)
     zeta = t.c_ns_per_m / (2 * math.sqrt(t.k_n_per_m * t.m_kg))
-    gain = t.ku_n_per_v * w**2 / (t.m_kg * np.abs(wn**2 - w**2 + 2j * zeta * wn * w))
-    rms = cfg.amplitude_v * float(np.sqrt(np.mean(gain**2)))
+    with np.errstate(all="ignore"):  # absurd truths overflow: a non-finite RMS is refused below
+        gain = t.ku_n_per_v * w**2 / (t.m_kg * np.abs(wn**2 - w**2 + 2j * zeta * wn * w))
+        rms = cfg.amplitude_v * float(np.sqrt(np.mean(gain**2)))
     payload = sim.sensors["payload_acc"].adc_range
     if not rms < payload:
         raise _fail(where, f"identify.secondary.amplitude_v = {cfg.amplitude_v:g} V (RMS) moves the simulated payload "

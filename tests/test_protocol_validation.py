@@ -215,3 +215,13 @@ def test_the_coil_response_figure_is_the_sdof_truth():
     P.loads(TEXT, overrides=ok)
     msg = refused(ok[1:] + ["sim.truth.ku_n_per_v=160", "sim.sensors.adc_range=100"])  # 105 m/s^2 > 100
     assert "moves the simulated payload at 105 m/s^2" in msg, msg
+
+
+@pytest.mark.parametrize("override", ["sim.shaker.amplifier_hz=1e308", "sim.shaker.suspension_zeta=1e100",
+                                      "sim.truth.c_ns_per_m=1e308"])
+def test_a_sim_bench_without_a_finite_discrete_model_is_one_line(override, capsys):
+    # fuzz_protocol seed 2: sim.shaker.amplifier_hz=1e308 passed the check, identify then said
+    # "Ad contains non-finite values"
+    assert main(["protocol", "check", str(PAPER_PROTOCOL), "--set", override]) == 3
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "has no finite discrete model at fs_hz = 5000 Hz" in err, err

@@ -24,9 +24,30 @@ from .identify import IDENTIFY_DRIVES, build_excitation, excitation_rng, safety_
 __all__ = ["check_drives"]
 
 
+def _check_sim_model(p: Protocol, where: str) -> None:
+    """The simulated bench discretised at ``bench.fs_hz`` (as the sim backend does) must be finite:
+    absurd corners, gains or damping (1e100 Hz, 1e308 N s/m) overflow the matrix exponential."""
+    import warnings
+
+    import numpy as np
+
+    from ..bench import discrete_model
+
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        model = discrete_model(p.sim)
+        finite = all(np.all(np.isfinite(np.asarray(m))) for m in (model.A, model.B, model.C, model.D))
+    if not finite:
+        raise ProtocolError(f"{where}: [sim]: the simulated bench has no finite discrete model at fs_hz = "
+                            f"{p.bench.fs_hz:g} Hz (a value of sim.shaker, sim.truth or sim.higher_mode is "
+                            "too large: its poles overflow)")
+
+
 def check_drives(p: Protocol, where: str) -> None:
     """Raise a one-line :class:`ProtocolError` naming the table when identify's drive of it would be
     refused by the safety layer or cannot be built."""
+    if p.sim is not None:
+        _check_sim_model(p, where)
     limits = safety_limits(p)
     fs = p.bench.fs_hz
     seed = p.sim.seed if p.sim else 0
