@@ -11,8 +11,9 @@ checks what the user sees:
 * the run file still opens and its completed stages are unchanged (the stage's transaction rolled
   back); a stage interrupted before it committed is absent or complete.
 
-Signals sent in the interpreter's first 0.3 s (before ``acc_bench.cli.main`` installs its
-handlers, about 0.2 s on this machine) are not drawn: there Python's defaults apply.
+Signals are drawn from 0.3 s after the start.  ``acc_bench.entry`` installs the handlers before
+it imports the CLI (about 0.05 s after the start), so earlier signals are handled too (tests/
+test_exit_status.py sends one during the CLI's imports); before that, Python's defaults apply.
 
 Run: ``.venv/bin/python benchmarks/fuzz_signals.py --trials 30 --seed 1``; prints one line per
 trial and the counts, exits 1 when a trial failed.

@@ -176,3 +176,23 @@ def test_signals_at_random_moments(tmp_path):
            for t in trials if t.outcome.startswith("FAIL")]
     assert not bad, bad
     assert sum(t.outcome == "signalled" for t in trials) >= 2
+
+
+@pytest.mark.parametrize("sig, status, name", [(signal.SIGTERM, 143, "SIGTERM"), (signal.SIGINT, 130, "Ctrl-C")])
+def test_a_signal_while_the_cli_is_still_importing_is_one_line(sig, status, name):
+    # fuzz_signals seed 1 at load 9: SIGTERM 0.40 s after the start killed identify by the signal
+    # (exit -15, no message): acc_bench.cli was still importing; acc_bench.entry installs the
+    # handlers first
+    proc = subprocess.Popen(ENTRY + ["protocol", "check", str(PAPER_PROTOCOL)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, env=ENV)
+    # numpy's shared library mapped: acc_bench.entry has installed the handlers and acc_bench.cli's
+    # imports (0.15-0.2 s idle) are under way
+    maps = Path(f"/proc/{proc.pid}/maps")
+    t0 = time.monotonic()
+    while proc.poll() is None and time.monotonic() - t0 < 30 and "numpy" not in maps.read_text():
+        time.sleep(0.002)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    if proc.returncode == 0:
+        pytest.skip("the command finished before the signal")
+    assert proc.returncode == status and err.strip() == f"acc-bench: aborted by {name}", (proc.returncode, err)
