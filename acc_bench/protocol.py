@@ -45,7 +45,8 @@ def _f(default: Any = dataclasses.MISSING, *, lo: float | None = None, hi: float
 # ----------------------------------------------------------------------------- [bench]
 @dataclasses.dataclass(frozen=True)
 class BenchSpec:
-    m_kg: float = _f(lo=0.0, lo_open=True, unit="kg", doc="weighed payload mass, known to the fit")
+    m_kg: float = _f(lo=0.0, lo_open=True, hi=1e6, unit="kg",
+                     doc="weighed payload mass, known to the fit (<= 1000 t: the fitted k ~ m w_n^2 stays finite)")
     fs_hz: float = _f(lo=100.0, hi=200_000.0, unit="Hz", doc="sample and control rate (required: no default rate)")
     daq: str = _f("sim", doc="backend URL: sim, udp://HOST:PORT, audio:DEVICE, ni:DEVICE")
     daq_options: dict[str, Any] = _f({}, doc="options for the real backend (calibration, channel map, "

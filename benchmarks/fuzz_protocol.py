@@ -165,9 +165,14 @@ def draw(rng: np.random.Generator, keys: list[str]) -> tuple[str, list[str], str
     return f"{key}={shown}", [f"{key}={value}"], None
 
 
-def far_from_truth(summary: dict[str, Any], truth_k: float) -> str:
+def far_from_truth(summary: dict[str, Any], truth_k: float, mass_ratio: float = 1.0) -> str:
     """Why an identify summary that exited 0 is a failure ("" when it is not): a non-finite k, a 95 %
-    interval reaching k <= 0, or k more than 6 standard errors and 2 % from the truth."""
+    interval reaching k <= 0, or k more than 6 standard errors and 2 % from the truth.
+
+    ``mass_ratio`` is the declared ``bench.m_kg`` over the truth's mass: the fit knows only the
+    declared mass and the FRFs fix k / m, so the k it must find is ``truth_k x mass_ratio``.
+    """
+    truth_k = truth_k * mass_ratio
     k = summary.get("k_n_per_m") or {}
     value, se, ci = k.get("value"), k.get("stderr"), k.get("ci95")
     if not isinstance(value, (int, float)) or not math.isfinite(value):
@@ -185,7 +190,7 @@ def one(label: str, overrides: list[str], tail: str | None, workdir: Path, index
         proto = workdir / f"m{index:04d}.toml"
         proto.write_text(PROTOCOL.read_text() + tail)
     sets = [x for o in overrides for x in ("--set", o)]
-    chk = _run(["protocol", "check", str(proto), *sets], timeout=60)
+    chk = _run(["protocol", "check", str(proto), "--json", *sets], timeout=60)
     res = Result(label, chk.returncode, chk.stderr, peak_rss=chk.peak_rss)
     if chk.peak_rss > MEMORY_STATED_GIB * 2**30:
         res.verdict = "over memory"
@@ -219,8 +224,10 @@ def one(label: str, overrides: list[str], tail: str | None, workdir: Path, index
         except json.JSONDecodeError:
             res.verdict = "other"
             return res
-        truth = (summary.get("truth") or {}).get("k_n_per_m")
-        why = far_from_truth(summary, float(truth)) if isinstance(truth, (int, float)) else ""
+        truth = summary.get("truth") or {}
+        ratio = json.loads(chk.stdout)["resolved"]["bench"]["m_kg"] / truth.get("m_kg", math.nan)
+        k = truth.get("k_n_per_m")
+        why = far_from_truth(summary, float(k), ratio) if isinstance(k, (int, float)) else ""
         if why:
             res.verdict, res.identify_err = "exit-0 failure", why
     elif idf.returncode == 3:

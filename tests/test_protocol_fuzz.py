@@ -137,7 +137,8 @@ def test_through_the_entry_point(mutant, tmp_path_factory):
     assert idf.peak_rss <= fp.MEMORY_STATED_GIB * 2**30, f"identify: peak RSS {idf.peak_rss / 2**30:.2f} GiB"
     assert idf.returncode == 0, idf.stderr  # the door let it in: it must run
     summary = json.loads(idf.stdout)
-    assert fp.far_from_truth(summary, summary["truth"]["k_n_per_m"]) == ""
+    truth = summary["truth"]
+    assert fp.far_from_truth(summary, truth["k_n_per_m"], p.bench.m_kg / truth["m_kg"]) == ""
 
 
 def test_the_judge_can_fail():
@@ -148,3 +149,6 @@ def test_the_judge_can_fail():
                                               37400.0)
     assert "reaches" in fp.far_from_truth({"k_n_per_m": {"value": 3e4, "stderr": 2e4, "ci95": [-1e4, 7e4]}}, 37400.0)
     assert fp.far_from_truth({"k_n_per_m": {"value": float("nan")}}, 37400.0)
+    # a declared mass twice the truth's: the FRFs fix k / m, so k twice the truth's is right
+    twice = {"k_n_per_m": {"value": 74799.6, "stderr": 0.9, "ci95": [74797.8, 74801.4]}}
+    assert fp.far_from_truth(twice, 37400.0, 2.0) == "" and fp.far_from_truth(twice, 37400.0) != ""

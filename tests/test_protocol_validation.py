@@ -225,3 +225,9 @@ def test_a_sim_bench_without_a_finite_discrete_model_is_one_line(override, capsy
     assert main(["protocol", "check", str(PAPER_PROTOCOL), "--set", override]) == 3
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "has no finite discrete model at fs_hz = 5000 Hz" in err, err
+
+
+def test_the_declared_mass_is_bounded():
+    # fuzz_protocol seed 2: bench.m_kg=1e308 passed the check and the fit found no finite start
+    assert "bench.m_kg = 1e+308 is out of range, must be <= 1e+06 kg" in refused(["bench.m_kg=1e308"])
+    P.loads(TEXT, overrides=["bench.m_kg=1e6"])  # identify runs with it (k scaled by 1e6 / 0.76)
