@@ -102,7 +102,7 @@ def test_lab_rows_state_the_comparison():
 
 @pytest.mark.slow
 def test_lab_bench_chain_runs():
-    from acc_bench.paper.lab_bench import run_lab_bench
+    from acc_bench.stages.lab_bench import run_lab_bench
 
     lab = run_lab_bench(overrides=["identify.primary.n_periods=5", "identify.secondary.n_periods=4",
                                    "identify.noise.duration_s=5.0", "evaluate.sweep.n_periods=5"])

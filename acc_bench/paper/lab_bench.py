@@ -11,10 +11,7 @@ forces nor the sensor dynamics).
 from __future__ import annotations
 
 import dataclasses
-import tempfile
-from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 from ..constants import PAPER_PROTOCOL_FILE
 
@@ -43,32 +40,6 @@ class LabBenchResult:
     nonlinearity_kind: str | None
     identified: dict[str, float]
     ignored_by_closed_loop: list[str]
-
-
-def run_lab_bench(*, seed: int = 1, overrides: Sequence[str] = (), protocol_path: Path | str = LAB_PROTOCOL_FILE
-                  ) -> LabBenchResult:
-    """identify -> synthesize -> evaluate on the lab bench in a temporary run file."""
-    from .. import protocol as protocol_mod
-    from ..sim_imperfections import closed_loop_ignored
-    from ..stages import evaluate as ev
-    from ..stages import identify as ident
-    from ..stages import synthesize as syn_stage
-
-    lp = protocol_mod.load(protocol_path, overrides=[f"sim.seed={int(seed)}", *overrides])
-    p = lp.protocol
-    with tempfile.TemporaryDirectory() as d:
-        path = Path(d) / "lab.h5"
-        s = ident.run_identify(lp, path, command="paper-figures lab bench")
-        syn_stage.synthesize_run(path, p, command="paper-figures lab bench")
-        evaluation, _, _ = ev.run_evaluate(path, p, ev.EvalOptions(), command="paper-figures lab bench")
-    red = {m.name: float(m.reduction_resonance_db) for m in evaluation.metrics}
-    ident_vals = {k: float(s[k]["value"]) for k in ("k_n_per_m", "c_ns_per_m", "ku_n_per_v", "mode_hz",
-                                                     "mode_mass_ratio") if k in s}
-    nl: dict[str, Any] = s.get("nonlinearity") or {}
-    return LabBenchResult(reduction_db=red, structure=s["model_selection"]["chosen"],
-                          adequate=bool(s["adequacy"]["adequate"]), adequacy_reason=s["adequacy"]["reason"],
-                          nonlinearity_detected=nl.get("detected"), nonlinearity_kind=nl.get("kind"),
-                          identified=ident_vals, ignored_by_closed_loop=closed_loop_ignored(p.sim))
 
 
 def lab_rows(lab: LabBenchResult, *, paper: dict[str, float], exact: dict[str, float]) -> list[tuple]:

@@ -143,7 +143,7 @@ def compute(settings: Settings = FULL, *, seed: int = 1, protocol_path: Path | s
     sens = timed("sensitivity", lambda: sensitivity_study(cfg_sim, opts, R=PAPER_R, q=SIM_Q[0]))
     lab = None
     if settings.name == "full":  # identify -> synthesize -> evaluate on protocols/lab_bench.toml
-        from ..paper.lab_bench import run_lab_bench
+        from .lab_bench import run_lab_bench
 
         lab = timed("lab bench", lambda: run_lab_bench(seed=seed))
     # |1 - (j/(1+j))^(2n)|: the weak integrators' residual at f = alpha / 2 pi
