@@ -48,3 +48,36 @@ def test_the_judge_catches_what_it_must(golden_like, tmp_path):
     assert fuzz.judge("nan", "x", {**ok, "unchanged": False}) == ["file changed by a failed command"]
     assert fuzz.judge("nan", "x", {**ok, "code": -1, "traceback": "Traceback\nKeyError: 'log'"})[0].startswith("traceback")
     assert fuzz.judge("nan", "x", {**ok, "stderr": ["Traceback (most recent call last):"]})
+
+
+def test_study_readers_name_damage_in_one_line(golden_like, tmp_path):
+    """The Monte Carlo, tuning and nonlinearity readers check what they read, like the others:
+    broken JSON or text where numbers belong is a RunFileError naming the file and group."""
+    import h5py
+
+    from acc_bench.errors import RunFileError
+    from acc_bench.store import nonlinearity as store_nl
+    from acc_bench.store import robust as store_robust
+    from acc_bench.store import runfile as rf
+
+    path = tmp_path / "damaged.h5"
+    shutil.copyfile(golden_like, path)
+    with rf.transaction(path, command="test") as f:
+        g = f.create_group("robust/main")
+        g.create_dataset("theta", data=np.ones((3, 3)))
+        g.attrs["configurations"] = "[not json"
+        t = f.create_group("tune/main")
+        t.create_dataset("candidates", data="text")
+        t.attrs["columns"] = '["alpha"]'
+        n = f.create_group("nonlinearity/secondary")
+        n.create_dataset("freq_hz", data=np.arange(3.0))
+        n.create_dataset("output_power", data=np.arange(2.0))
+    with h5py.File(path, "r") as f:
+        assert "robust/main" in f
+    for read, group in ((lambda: store_robust.read_robust(path, "main"), "robust/main"),
+                        (lambda: store_robust.read_tune(path, "main"), "tune/main"),
+                        (lambda: store_nl.read_nonlinearity(path, "secondary"), "nonlinearity/secondary")):
+        with pytest.raises(RunFileError) as info:
+            read()
+        msg = str(info.value)
+        assert str(path) in msg and group in msg and "\n" not in msg

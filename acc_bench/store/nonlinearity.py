@@ -20,6 +20,7 @@ from ..jsonable import plain
 from ..nonlinearity import NonlinearityRecord, analyse_excitation
 from . import acq as store_acq
 from . import frf as store_frf
+from . import checks
 from . import runfile as rf
 
 CHANNELS = ("primary", "secondary")
@@ -47,12 +48,22 @@ def has_nonlinearity(path: str | Path, channel: str) -> bool:
 
 
 def read_nonlinearity(path: str | Path, channel: str) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """(arrays, summary) of ``/nonlinearity/<channel>``."""
-    arrays, attrs, _ = rf.read_record(path, group(channel))
-    missing = [k for k in ("freq_hz", "output_power", "noise_power", "excited") if k not in arrays]
-    if missing or "summary_json" not in attrs:
-        raise RunFileError(f"{path}: /{group(channel)} is incomplete (missing {missing or ['summary_json']})")
-    return arrays, json.loads(attrs["summary_json"])
+    """(arrays, summary) of ``/nonlinearity/<channel>``, each dataset and the summary checked."""
+    rec = checks.read(path, group(channel))
+    freq = rec.array("freq_hz", "float")
+    n = freq.size
+    arrays = {"freq_hz": freq}
+    for name in ("output_power", "noise_power"):
+        arrays[name] = rec.array(name, "float", length=n, finite="nan_ok")
+    for name in ("excited", "odd_detection", "even_detection"):
+        if name == "excited" or rec.has(name):
+            arrays[name] = rec.array(name, "bool", length=n)
+    for name in ("sigma_noise", "sigma_total", "sigma_nl"):
+        if rec.has(name):
+            arrays[name] = rec.array(name, "float", length=n, finite="nan_ok")
+    if rec.has("bla"):
+        arrays["bla"] = rec.array("bla", "complex", length=n, finite="nan_ok")
+    return arrays, rec.json_attr("summary_json", dict)
 
 
 def _detection_acq(path: str | Path, channel: str):

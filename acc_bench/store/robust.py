@@ -23,6 +23,7 @@ import numpy as np
 
 from ..errors import RunFileError
 from ..jsonable import plain
+from . import checks
 from . import runfile as rf
 
 PARENT = "robust"
@@ -73,16 +74,26 @@ def write_robust(f: Any, rec: StoredRobust, *, replace: bool) -> None:
 
 
 def read_robust(path: str | Path, label: str) -> StoredRobust:
-    """The study stored in ``/robust/<label>``."""
-    arrays, attrs, _ = rf.read_record(path, group(label))
-    names = json.loads(attrs["configurations"])
-    td = arrays.get("time_domain_draws")
-    return StoredRobust(
-        label=label, theta=arrays["theta"], metrics={n: arrays[f"metrics_{n}"] for n in names},
-        columns=tuple(json.loads(attrs["columns"])), freq_hz=arrays["freq_hz"], percentiles=arrays["percentiles"],
-        T_db={n: arrays[f"T_db_{n}"] for n in names if f"T_db_{n}" in arrays}, time_domain_draws=td,
-        time_domain={n: arrays[f"time_domain_{n}"] for n in names if f"time_domain_{n}" in arrays},
-        summary=json.loads(attrs["summary"]), options=json.loads(attrs["options"]))
+    """The study stored in ``/robust/<label>``, each dataset and attribute checked (one line
+    naming the file and group when damaged)."""
+    rec = checks.read(path, group(label))
+    names = rec.json_attr("configurations", list)
+    columns = tuple(rec.json_attr("columns", list))
+    theta = rec.array("theta", "float", ndim=2)
+    n = theta.shape[0]
+    freq_hz = rec.array("freq_hz", "float")
+    percentiles = rec.array("percentiles", "float")
+    metrics = {nm: rec.array(f"metrics_{nm}", "float", ndim=2, shape=(n, len(columns)), finite=False)  # inf margins
+               for nm in names}
+    T_db = {nm: rec.array(f"T_db_{nm}", "float", ndim=2, finite="nan_ok") for nm in names if rec.has(f"T_db_{nm}")}
+    td = rec.array("time_domain_draws", "int", optional=True)
+    time_domain = {nm: rec.array(f"time_domain_{nm}", "float", ndim=int(np.ndim(rec.arrays[f"time_domain_{nm}"])),
+                                 finite="nan_ok")
+                   for nm in names if rec.has(f"time_domain_{nm}")}
+    summary, options = rec.json_attr("summary", dict), rec.json_attr("options", dict)
+    return rec.build(lambda: StoredRobust(
+        label=label, theta=theta, metrics=metrics, columns=columns, freq_hz=freq_hz, percentiles=percentiles,
+        T_db=T_db, time_domain_draws=td, time_domain=time_domain, summary=summary, options=options))
 
 
 def has_robust(path: str | Path, label: str) -> bool:
@@ -115,13 +126,23 @@ def write_tune(f: Any, label: str, result: Any, summary: dict[str, Any], *, repl
 
 
 def read_tune(path: str | Path, label: str) -> dict[str, Any]:
-    """``/tune/<label>`` as ``{"candidates": [...dicts], "objective", "constraint", "pareto", "chosen", "summary"}``."""
-    arrays, attrs, _ = rf.read_record(path, f"tune/{label}")
-    cols = json.loads(attrs["columns"])
-    return {"candidates": [dict(zip(cols, row.tolist())) for row in arrays["candidates"]],
-            "objective": arrays["objective"], "constraint": arrays["constraint"], "margin_db": arrays["margin_db"],
-            "pareto": arrays["pareto"],
-            "chosen": int(attrs["chosen"]), "limit": float(attrs["limit"]), "summary": json.loads(attrs["summary"])}
+    """``/tune/<label>`` as ``{"candidates": [...dicts], "objective", "constraint", "pareto", "chosen", "summary"}``,
+    each dataset and attribute checked."""
+    rec = checks.read(path, f"tune/{label}")
+    cols = rec.json_attr("columns", list)
+    cand = rec.array("candidates", "float", ndim=2)
+    if cand.shape[1] != len(cols):
+        raise rec.error(f"/candidates: {cand.shape[1]} columns for {len(cols)} names")
+    n = cand.shape[0]
+    chosen = rec.num_attr("chosen", integer=True)
+    if not 0 <= chosen < n:
+        raise rec.error(f": attribute 'chosen' = {chosen} is not a candidate (0..{n - 1})")
+    return {"candidates": [dict(zip(cols, row.tolist())) for row in cand],
+            "objective": rec.array("objective", "float", length=n, finite="nan_ok"),
+            "constraint": rec.array("constraint", "float", length=n, finite="nan_ok"),
+            "margin_db": rec.array("margin_db", "float", length=n, finite=False),
+            "pareto": rec.array("pareto", "int"),
+            "chosen": chosen, "limit": rec.num_attr("limit"), "summary": rec.json_attr("summary", dict)}
 
 
 def write_design_group(f: Any, group_name: str, design: Any, *, source: str, summary: dict[str, Any],
