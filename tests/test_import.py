@@ -409,3 +409,30 @@ def test_periodic_records_use_the_protocols_period_layout(tmp_path):
     assert fit["k_n_per_m"]["value"] == pytest.approx(K, rel=0.005)
     assert fit["c_ns_per_m"]["value"] == pytest.approx(C, rel=0.03)
     assert fit["ku_n_per_v"]["value"] == pytest.approx(KU, rel=0.01)
+
+
+def test_force_does_not_replace_a_run_another_command_is_writing(existing_run, tmp_path, capsys):
+    """import --force onto a run file held by another writer (here a process holding its writer
+    lock) is refused in one line naming the holder, and leaves the file as it was."""
+    import subprocess
+    import sys
+
+    run, _ = existing_run
+    before = _digest(run)
+    holder = subprocess.Popen([sys.executable, "-c",
+                               "import sys, time\nfrom pathlib import Path\nfrom acc_bench.store import lock\n"
+                               "with lock.writer(Path(sys.argv[1]), command='acc-bench fit --force'):\n"
+                               "    print('held', flush=True)\n    time.sleep(30)\n", str(run)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        capsys.readouterr()
+        code = _cli("import", tmp_path / "ok.csv", "-o", run, "--role", "primary", "--map", "base_acc=base_acc",
+                    "--map", "payload_acc=payload_acc", "--fs-hz", FS, "--force", *SET_M)
+        err = capsys.readouterr().err.strip()
+        assert code == 3 and len(err.splitlines()) == 1 and "being written by pid" in err, err
+        assert _digest(run) == before
+    finally:
+        holder.kill()
+        holder.wait()
+    assert not [p for p in tmp_path.iterdir() if ".import-" in p.name]

@@ -35,6 +35,7 @@ from ..frf import FRF
 from ..store import acq as store_acq
 from ..store import frf as store_frf
 from ..store import imported
+from ..store import lock as store_lock
 from ..store import runfile as rf
 
 Role = Literal["primary", "secondary", "noise"]
@@ -190,10 +191,12 @@ class _Target:
                 return body(f)
         self.req.out.parent.mkdir(parents=True, exist_ok=True)
         try:
-            _create(self.lp, self.tmp)
-            with rf.transaction(self.tmp, command=command) as f:
-                result = body(f)
-            os.replace(self.tmp, self.req.out)
+            # the run's own writer lock: --force must not replace a file another command is writing
+            with store_lock.writer(self.req.out, command=command):
+                _create(self.lp, self.tmp)
+                with rf.transaction(self.tmp, command=command) as f:
+                    result = body(f)
+                os.replace(self.tmp, self.req.out)
             return result
         finally:
             # the temporary run and whatever the store kept beside it (its lock sidecar)
