@@ -286,8 +286,6 @@ def check_protocol(p: Protocol, where: str) -> None:
         if p.sim.higher_mode_hz is not None and not p.sim.higher_mode_hz > fn:
             raise _fail(where, f"sim.higher_mode.hz = {p.sim.higher_mode_hz:g} Hz is not above the truth's "
                                f"f_n = {fn:.4g} Hz (a higher mode of the payload)")
-    if p.sim is not None:
-        _check_sim_sensors(p, where)
     # the excitations: amplitudes, periods, fades, sizes
     durations = {}
     for label, cfg in (("identify.primary", p.identify.primary), ("identify.secondary", p.identify.secondary),
@@ -295,6 +293,8 @@ def check_protocol(p: Protocol, where: str) -> None:
         durations[label] = _check_excitation(where, label, cfg, p, dac_v)
     durations["identify.noise"] = p.identify.noise.duration_s
     _check_size(where, "identify.noise.duration_s", p.identify.noise.duration_s, p.identify.noise.duration_s, fs)
+    if p.sim is not None:  # after the sizes: its line count is bounded by the secondary's period
+        _check_sim_sensors(p, where)
     shortest = min((k for k, v in durations.items() if v > 0), key=durations.__getitem__)
     if safety.ramp_s > RAMP_FRACTION * durations[shortest]:
         raise _fail(where, f"safety.ramp_s = {safety.ramp_s:g} s is more than {RAMP_FRACTION:g} of the shortest "

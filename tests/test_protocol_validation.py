@@ -231,3 +231,13 @@ def test_the_declared_mass_is_bounded():
     # fuzz_protocol seed 2: bench.m_kg=1e308 passed the check and the fit found no finite start
     assert "bench.m_kg = 1e+308 is out of range, must be <= 1e+06 kg" in refused(["bench.m_kg=1e308"])
     P.loads(TEXT, overrides=["bench.m_kg=1e6"])  # identify runs with it (k scaled by 1e6 / 0.76)
+
+
+def test_fuzz_seed_2_holes(capsys):
+    # bench.daq='H1' passed the check and identify refused it; identify.secondary.period_s=2e9 was a
+    # 1.3 TiB MemoryError in the coil-response check, which now runs after the size checks
+    for override, needle in (("bench.daq='H1'", "bench.daq: unknown backend URL 'H1'"),
+                             ("identify.secondary.period_s=2e9", "which needs 1.49e+07 GiB")):
+        assert main(["protocol", "check", str(PAPER_PROTOCOL), "--set", override]) == 3
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and needle in err, err

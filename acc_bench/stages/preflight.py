@@ -16,6 +16,7 @@ The drives are built whole (their size is bounded by the door's record-memory ch
 
 from __future__ import annotations
 
+from ..daq.base import parse_backend_url
 from ..daq.safety import apply_limits
 from ..errors import DataError, ProtocolError
 from ..protocol import Protocol
@@ -46,6 +47,10 @@ def _check_sim_model(p: Protocol, where: str) -> None:
 def check_drives(p: Protocol, where: str) -> None:
     """Raise a one-line :class:`ProtocolError` naming the table when identify's drive of it would be
     refused by the safety layer or cannot be built."""
+    try:
+        parse_backend_url(p.bench.daq)
+    except ProtocolError as exc:
+        raise ProtocolError(f"{where}: bench.daq: {exc}") from None
     if p.sim is not None:
         _check_sim_model(p, where)
     limits = safety_limits(p)
