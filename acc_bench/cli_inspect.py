@@ -171,7 +171,7 @@ def _flat(d: Any, prefix: str = "") -> list[tuple[str, Any]]:
 def protocol_check(path: ProtocolArg, set_: SetOpt = None, as_json: JsonOpt = False) -> None:
     """Validate a protocol file without running anything; show its resolved values."""
     from . import protocol as P
-    from .stages.preflight import check_drives
+    from .stages.drives import check_drives
 
     lp = P.load(path, overrides=set_ or ())
     p = lp.protocol

@@ -231,14 +231,14 @@ def sweep(
     import numpy as np
 
     from .plots import signals as plots_signals
-    from .stages import identify as ident
+    from .stages.drives import build_excitation
     from .store import runfile as rf
 
     lp = load_protocol(protocol, set_)
     p = lp.protocol
     cfg = {"primary": p.identify.primary, "secondary": p.identify.secondary, "evaluate": p.evaluate.sweep}[channel.value]
     rng = np.random.default_rng([p.sim.seed if p.sim else 0, 100 + (channel.value == "secondary")])
-    exc = ident.build_excitation(cfg, p.bench.fs_hz, rng)
+    exc = build_excitation(cfg, p.bench.fs_hz, rng)
     stem = out.with_suffix("")
     existing = [str(stem.with_suffix(x)) for x in (".h5", ".csv", ".png") if stem.with_suffix(x).exists()]
     if existing and not force:

@@ -34,7 +34,7 @@ from acc_bench import metrics
 from acc_bench import protocol as P
 from acc_bench import uncertainty as U
 from acc_bench.stages import robust as rs
-from acc_bench.stages.identify import build_excitation
+from acc_bench.stages.drives import build_excitation
 from acc_bench.synthesis import design_from_plant
 
 ROOT = Path(__file__).resolve().parents[1]

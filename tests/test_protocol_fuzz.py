@@ -35,8 +35,8 @@ from hypothesis import strategies as st
 from acc_bench import protocol as P
 from acc_bench import protocol_limits as L
 from acc_bench.errors import ProtocolError
-from acc_bench.stages import identify as ident
-from acc_bench.stages.preflight import check_drives
+from acc_bench.stages import drives as ident
+from acc_bench.stages.drives import check_drives
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("fuzz_protocol", ROOT / "benchmarks" / "fuzz_protocol.py")

@@ -154,7 +154,7 @@ def test_the_higher_mode_is_above_the_resonance():
                                          "slew_max_v_per_s = 5000 V/s"]),
 ])
 def test_drives_the_safety_layer_would_refuse(tmp_path, override, needles, capsys):
-    from acc_bench.stages.preflight import check_drives
+    from acc_bench.stages.drives import check_drives
 
     p = P.loads(TEXT, overrides=[override])  # the numbers alone pass
     with pytest.raises(ProtocolError) as info:
@@ -173,8 +173,8 @@ def test_drives_the_safety_layer_would_refuse(tmp_path, override, needles, capsy
 
 def test_the_paper_drives_pass_and_the_preflight_builds_what_identify_plays():
     from acc_bench.daq.safety import apply_limits
-    from acc_bench.stages import identify as ident
-    from acc_bench.stages.preflight import check_drives
+    from acc_bench.stages import drives as ident
+    from acc_bench.stages.drives import check_drives
 
     p = P.loads(TEXT)
     check_drives(p, "p.toml")
@@ -187,7 +187,7 @@ def test_the_paper_drives_pass_and_the_preflight_builds_what_identify_plays():
 def test_the_stepped_sine_record_is_counted_with_its_whole_cycles():
     # test_protocol_fuzz: the door counted 253000 samples for identify's default stepped sine, which
     # has 253085 (each dwell is lengthened to whole cycles)
-    from acc_bench.stages import identify as ident
+    from acc_bench.stages import drives as ident
 
     p = P.loads(TEXT, overrides=["identify.primary.kind='stepped_sine'"])
     cfg, fs = p.identify.primary, p.bench.fs_hz

@@ -112,7 +112,7 @@ def test_predicted_curves_are_drawn_above_the_measured(report, tmp_path):
     from acc_bench import metrics
     from acc_bench import protocol as P
     from acc_bench.plots import evaluate as pe
-    from acc_bench.stages.identify import build_excitation
+    from acc_bench.stages.drives import build_excitation
     from acc_bench.store import design as store_design
 
     p = P.load(PAPER_PROTOCOL, overrides=["evaluate.sweep.n_periods=3"]).protocol

@@ -14,7 +14,7 @@ from acc_bench import metrics
 from acc_bench import protocol as P
 from acc_bench.plant import Plant
 from acc_bench.stages import sweep_sizing as ss
-from acc_bench.stages.identify import build_excitation
+from acc_bench.stages.drives import build_excitation
 from acc_bench.synthesis import design_from_plant
 
 HEAVY = Plant(1.5, 1.5e5, 30.0, 3.1)

@@ -113,7 +113,7 @@ def apply_limits(cmd: Mapping[str, np.ndarray], limits: SafetyLimits, fs_hz: flo
     """The drives ``cmd`` (output -> V, equal lengths) faded in and out and checked against ``limits``.
 
     What :meth:`SafeBackend.prepare` plays, and what the protocol's door
-    (:mod:`acc_bench.stages.preflight`) checks before anything runs.  Raises :class:`DataError`
+    (:mod:`acc_bench.stages.drives`) checks before anything runs.  Raises :class:`DataError`
     (nothing is played) when a limit is exceeded or the drive is shorter than the two ramps.
     """
     fs = fs_hz

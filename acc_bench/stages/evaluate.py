@@ -24,7 +24,7 @@ from ..store import evaluation as store_eval
 from ..store import lineage
 from ..store import runfile as rf
 from . import sweep_sizing
-from .identify import build_excitation
+from .drives import build_excitation
 from .synthesize import design_kwargs
 
 

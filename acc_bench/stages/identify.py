@@ -34,12 +34,11 @@ import numpy as np
 from .. import fit as fit_mod
 from .. import frf as frf_mod
 from .. import noise as noise_mod
-from .. import signals
 from ..errors import AbortedError, DataError
 from ..fit import FitResult
 from ..jsonable import plain as _plain
 from ..noise import NoiseStats
-from ..protocol import ExcitationSpec, LoadedProtocol, Protocol
+from ..protocol import LoadedProtocol, Protocol
 from ..store import acq as store_acq
 from ..store import fit as store_fit
 from ..store import frf as store_frf
@@ -48,17 +47,10 @@ from ..store import noise as store_noise
 from ..store import runfile as rf
 from ..store.acq import StoredAcq
 from ..store.frf import StoredFrf
+from .drives import IDENTIFY_DRIVES, build_excitation, check_drives, excitation_rng, safety_limits, with_tail
 
 
 # ----------------------------------------------------------------------------- bench
-def safety_limits(p: Protocol):
-    from ..daq.safety import SafetyLimits
-
-    s = p.safety
-    return SafetyLimits(volt_max_v=s.volt_max_v, rms_max_v=s.rms_max_v, slew_max_v_per_s=s.slew_max_v_per_s,
-                        ramp_s=s.ramp_s, abort_ramp_s=s.abort_ramp_s)
-
-
 def open_bench(p: Protocol, daq: str | None = None):
     """Open the protocol's backend (or ``daq``) behind the safety layer: (backend, capabilities)."""
     from ..daq.base import open_backend
@@ -77,57 +69,6 @@ def open_bench(p: Protocol, daq: str | None = None):
     safe = SafeBackend(backend, safety_limits(p), fs_hz=p.bench.fs_hz)
     caps = safe.open()
     return safe, caps
-
-
-# ----------------------------------------------------------------------------- excitations
-def build_excitation(cfg: ExcitationSpec, fs_hz: float, rng: np.random.Generator) -> signals.Excitation:
-    """The drive a protocol's excitation table describes."""
-    common = dict(fs_hz=fs_hz)
-    if cfg.kind in ("log_sweep", "linear_sweep"):
-        fn = signals.log_sweep if cfg.kind == "log_sweep" else signals.linear_sweep
-        kw: dict[str, Any] = dict(amplitude_v=cfg.amplitude_v, fade_s=cfg.fade_s, n_periods=cfg.n_periods)
-        if cfg.rate_oct_per_min is not None and cfg.kind == "log_sweep":
-            kw["rate_oct_per_min"] = cfg.rate_oct_per_min
-        else:
-            kw["duration_s"] = cfg.period_s if cfg.period_s is not None else 4.0
-        return fn(cfg.f_start_hz, cfg.f_stop_hz, **common, **kw)
-    if cfg.kind in ("schroeder_multisine", "random_multisine"):
-        period = int(round((cfg.period_s or 1.0) * fs_hz))
-        if cfg.kind == "schroeder_multisine":
-            return signals.schroeder_multisine(cfg.f_start_hz, cfg.f_stop_hz, **common, period_samples=period,
-                                               amplitude_v_rms=cfg.amplitude_v, n_periods=cfg.n_periods)
-        return signals.random_phase_multisine(cfg.f_start_hz, cfg.f_stop_hz, **common, period_samples=period,
-                                              amplitude_v_rms=cfg.amplitude_v, n_periods=cfg.n_periods, rng=rng)
-    if cfg.kind == "detection_multisine":  # odd multisine with detection lines, acc_bench.nonlinearity
-        return signals.detection_multisine(cfg.f_start_hz, cfg.f_stop_hz, **common,
-                                           period_samples=int(round((cfg.period_s or 2.0) * fs_hz)),
-                                           amplitude_v_rms=cfg.amplitude_v, n_realisations=cfg.n_realisations,
-                                           periods_per_realisation=cfg.n_periods, rng=rng)
-    if cfg.kind == "random":
-        return signals.band_limited_random(cfg.f_start_hz, cfg.f_stop_hz, **common,
-                                           duration_s=cfg.duration_s or 30.0, rms_v=cfg.amplitude_v, rng=rng)
-    if cfg.kind == "stepped_sine":
-        freqs = np.geomspace(cfg.f_start_hz, cfg.f_stop_hz, cfg.n_steps)
-        return signals.stepped_sine(freqs, **common, amplitude_v=cfg.amplitude_v, settle_s=cfg.settle_s,
-                                    dwell_s=cfg.dwell_s, fade_s=cfg.fade_s)
-    raise DataError(f"unknown excitation kind {cfg.kind!r}")
-
-
-#: identify's drives in the order they are played: (the ``identify`` table, the output it drives)
-IDENTIFY_DRIVES = (("primary", "shaker"), ("secondary", "coil"))
-
-
-def excitation_rng(seed: int, index: int) -> np.random.Generator:
-    """The generator of identify's ``index``-th drive (stored as its ``rng_key``, ``100 + index``)."""
-    return np.random.default_rng([seed, 100 + index])
-
-
-def with_tail(exc: signals.Excitation) -> np.ndarray:
-    """The drive plus one more period, played and discarded: the safety layer's ramp-out falls on
-    it, so every analysed period is a true period of the steady state."""
-    if exc.period_samples is None:
-        return np.asarray(exc.signal)
-    return np.concatenate([exc.signal, exc.signal[: exc.period_samples]])
 
 
 # ----------------------------------------------------------------------------- acquisitions
@@ -315,7 +256,6 @@ def run_identify(lp: LoadedProtocol, out: Path, *, daq: str | None = None, force
                  progress: Callable[[str], Callable[[int, int], None] | None] | None = None,
                  command: str = "identify") -> dict[str, Any]:
     """Acquire, estimate and fit; returns the summary (also written to the run file)."""
-    from .preflight import check_drives
 
     p = lp.protocol
     fs = p.bench.fs_hz

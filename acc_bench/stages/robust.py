@@ -36,7 +36,7 @@ from ..store import design as store_design
 from ..store import fit as store_fit
 from ..store import robust as store_robust
 from ..store import runfile as rf
-from .identify import build_excitation
+from .drives import build_excitation
 
 #: Draws per chunk (fixed: the results must not depend on the engine).
 CHUNK = 2048

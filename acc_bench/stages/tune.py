@@ -29,7 +29,7 @@ from ..store import fit as store_fit
 from ..store import robust as store_robust
 from ..store import runfile as rf
 from ..synthesis import design_from_plant
-from .identify import build_excitation
+from .drives import build_excitation
 from .robust import REPORTED, sweep_lines
 from .synthesize import design_kwargs
 
