@@ -190,9 +190,12 @@ class SimConfig:
     shaker_gain_mps2_per_v: float = _param(2.0, key="shaker.gain_mps2_per_v", lo=0.0, lo_open=True, unit="(m/s^2)/V")
     shaker_suspension_hz: float = _param(3.0, key="shaker.suspension_hz", lo=0.0, lo_open=True, unit="Hz")
     shaker_suspension_zeta: float = _param(0.2, key="shaker.suspension_zeta", lo=0.0, lo_open=True)
-    shaker_electrical_hz: float = _param(2000.0, key="shaker.electrical_hz", lo=0.0, lo_open=True, unit="Hz")
-    shaker_amplifier_hz: float | None = _param(1000.0, key="shaker.amplifier_hz", lo=0.0, lo_open=True, unit="Hz",
-                                               doc="power amplifier roll-off (2nd-order Butterworth)")
+    # a shaker's current lag and its amplifier's roll-off lie above the band it drives (kHz); below
+    # 1 Hz the table would not move at all (5e-324 Hz passed the door, then every line was refused)
+    shaker_electrical_hz: float = _param(2000.0, key="shaker.electrical_hz", lo=1.0, unit="Hz",
+                                         doc="corner of the coil current's lag (>= 1 Hz)")
+    shaker_amplifier_hz: float | None = _param(1000.0, key="shaker.amplifier_hz", lo=1.0, unit="Hz",
+                                               doc="power amplifier roll-off (2nd-order Butterworth, >= 1 Hz)")
     higher_mode_hz: float | None = _param(None, key="higher_mode.hz", lo=0.0, lo_open=True, required=True, unit="Hz")
     higher_mode_zeta: float = _param(0.02, key="higher_mode.zeta", lo=0.0, lo_open=True)
     higher_mode_mass_ratio: float = _param(0.05, key="higher_mode.mass_ratio", lo=0.0, lo_open=True, hi=0.5)

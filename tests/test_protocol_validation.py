@@ -39,6 +39,10 @@ def refused(overrides: list[str], text: str = TEXT) -> str:
     ("identify.frf.window='nope'", ["identify.frf.window = 'nope'", "scipy.signal.get_window"]),
     ("sim.truth.k_n_per_m=1e12", ["sim.truth: f_n", "1.826e+05 Hz", "Nyquist frequency 2500 Hz"]),
     ("sim.higher_mode.hz=3000", ["sim.higher_mode.hz = 3000 Hz", "Nyquist"]),
+    # fuzz_protocol seed 2: a shaker whose current lag sat at 5e-324 Hz moved nothing, and identify
+    # refused every line only after acquiring
+    ("sim.shaker.electrical_hz=5e-324", ["sim.shaker.electrical_hz = 5e-324", "must be >= 1 Hz"]),
+    ("sim.shaker.amplifier_hz=0.5", ["sim.shaker.amplifier_hz = 0.5", "must be >= 1 Hz"]),
     ("sim.seed=18446744073709551616", ["sim.seed = 18446744073709551616", "64-bit"]),
     ("identify.primary.f_stop_hz=2000", ["identify.primary.f_stop_hz = 2000 Hz", "fewer than 4 samples a cycle"]),
     ("identify.noise.duration_s=1e7", ["identify.noise.duration_s = 1e+07", "5e+10 samples at 5000 Hz",
