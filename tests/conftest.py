@@ -34,3 +34,19 @@ def needs(ok: bool, reason: str) -> None:
 @pytest.fixture
 def paper_protocol() -> Path:
     return PAPER_PROTOCOL
+
+
+def wait_for(pred, timeout_s: float) -> bool:
+    """Poll ``pred()`` every 50 ms until it is true (True) or ``timeout_s`` passes (False); an
+    exception from ``pred`` (a file not written yet) counts as not yet."""
+    import time
+
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        try:
+            if pred():
+                return True
+        except Exception:  # the file may not exist yet
+            pass
+        time.sleep(0.05)
+    return False

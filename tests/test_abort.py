@@ -10,19 +10,7 @@ import sys
 import time
 
 from acc_bench.store import runfile as rf
-from conftest import PAPER_PROTOCOL, ROOT
-
-
-def _wait_for(pred, timeout_s: float) -> bool:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout_s:
-        try:
-            if pred():
-                return True
-        except Exception:  # the file may not exist yet
-            pass
-        time.sleep(0.05)
-    return False
+from conftest import PAPER_PROTOCOL, ROOT, wait_for
 
 
 def test_sigint_during_secondary_sweep(tmp_path):
@@ -33,7 +21,7 @@ def test_sigint_during_secondary_sweep(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
     try:
-        assert _wait_for(lambda: any(g.endswith("primary") for g in rf.list_groups(run, "acq")), 60), \
+        assert wait_for(lambda: any(g.endswith("primary") for g in rf.list_groups(run, "acq")), 60), \
             "primary acquisition never appeared"
         time.sleep(0.5)
         proc.send_signal(signal.SIGINT)

@@ -18,7 +18,7 @@ import pytest
 
 from acc_bench.errors import EXIT_STATUS_TABLE, ExitStatus
 from acc_bench.store import runfile as rf
-from conftest import PAPER_PROTOCOL, ROOT
+from conftest import PAPER_PROTOCOL, ROOT, wait_for
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
 import fuzz_signals  # noqa: E402  (benchmarks/ is not a package)
@@ -119,23 +119,11 @@ def _start(*args) -> subprocess.Popen:
                             text=True, env=ENV)
 
 
-def _wait_for(pred, timeout_s: float) -> bool:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout_s:
-        try:
-            if pred():
-                return True
-        except Exception:  # the file may not exist yet
-            pass
-        time.sleep(0.05)
-    return False
-
-
 def test_sigterm_during_an_acquisition_exits_143_and_keeps_the_partial_record(tmp_path):
     run = tmp_path / "run.h5"
     proc = _start("identify", PAPER_PROTOCOL, "-o", run, "--no-figures", "--set", "sim.pace=4.0", *FAST)
     try:
-        assert _wait_for(lambda: any(g.endswith("primary") for g in rf.list_groups(run, "acq")), 60)
+        assert wait_for(lambda: any(g.endswith("primary") for g in rf.list_groups(run, "acq")), 60)
         time.sleep(0.5)
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=60)
