@@ -84,6 +84,10 @@ def test_plant_file_sets_rate_and_kalman_q(capsys, tmp_path):
     assert code == 0, err
     s = json.loads(out)
     assert s["kalman"]["Q"] == [[1e-3, 0.0], [0.0, 1e-3]] and s["fs_hz"] == 2000.0
+    # the text output shows the Kalman filter's Q and R (issue 14, bug 2: it never did)
+    code, out, err = run_cli(capsys, "synthesize", PLANT_FILE, "--no-figures")
+    assert code == 0, err
+    assert "Q = 5e-05 I, R = 0.0057" in out, out
     # without a rate in the file or on the command line: one line naming what to give
     no_rate = tmp_path / "plant.toml"
     no_rate.write_text(PLANT_FILE.read_text().replace("fs_hz = 5000.0", ""))

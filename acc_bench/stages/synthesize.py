@@ -196,6 +196,15 @@ def summary(design: syn.Design) -> dict[str, Any]:
     }
 
 
+def _q_text(Q: list[list[float]]) -> str:
+    """``Q = q I`` when the process noise is a multiple of the identity (the design's scalar q), else its diagonal."""
+    d = np.diag(np.asarray(Q, dtype=float))
+    off = np.asarray(Q, dtype=float) - np.diag(d)
+    if np.all(d == d[0]) and not np.any(off):
+        return f"Q = {d[0]:.4g} I"
+    return "Q = " + np.array2string(np.asarray(Q, dtype=float), precision=4, separator=", ").replace("\n", "")
+
+
 def table(s: dict[str, Any]) -> str:
     p = s["plant"]
     lines = [
@@ -205,7 +214,8 @@ def table(s: dict[str, Any]) -> str:
         "",
         f"  LQR ({s['lqr_form']} gain, Q_l = diag{tuple(s['lqr']['Q_l'])}, R_l = {s['lqr']['R_l']:g}):",
         f"    k1 = {s['k1']:.6g} V/m    k2 = {s['k2']:.6g} V/(m/s)",
-        f"  Kalman filter (current-estimate form) K = [{s['kalman']['K_filter'][0]:.4e}, {s['kalman']['K_filter'][1]:.4e}], "
+        f"  Kalman filter (current-estimate form, {_q_text(s['kalman']['Q'])}, R = {s['kalman']['R']:.4g}) "
+        f"K = [{s['kalman']['K_filter'][0]:.4e}, {s['kalman']['K_filter'][1]:.4e}], "
         f"poles |z| = " + ", ".join(f"{math.hypot(*z):.6f}" for z in s["kalman"]["poles_z"]),
         f"  Luenberger (poles {s['luenberger']['speed_factor']:g}x as fast as the LQR closed loop's) K = [{s['luenberger']['K_filter'][0]:.4e}, "
         f"{s['luenberger']['K_filter'][1]:.4e}], poles |z| = " + ", ".join(f"{math.hypot(*z):.6f}" for z in s["luenberger"]["poles_z"]),
