@@ -74,15 +74,14 @@ from .closedloop_kernel import (
     I_DELAY,
     I_HALF_B,
     I_HALF_P,
-    I_NF,
     I_TD,
     LOOP_MAX_ITER,
     LOOP_RTOL,
     N_STATS,
     KernelSetup,
-    fast_kernel,
+    clip_drive,
     kernel_setup,
-    shaker_kernel,
+    run_fast,
 )
 from .controller import ACCController
 from .errors import DataError, DesignError, UnstableError
@@ -390,7 +389,8 @@ def simulate(
     v = np.asarray(shaker_v, dtype=float)
     if v.ndim != 1 or v.size == 0:
         raise DataError(f"shaker_v must be a non-empty 1-D array, got shape {v.shape}")
-    if not np.all(np.isfinite(v)):
+    drive = clip_drive(v, config.dac_range_v)  # clipped at the DAC range: what the record holds
+    if drive is None:
         raise DataError("shaker_v must be finite (NaN or inf in the drive)")
     if (isinstance(check_block_samples, bool) or not isinstance(check_block_samples, (int, np.integer))
             or check_block_samples < 1):
@@ -399,23 +399,21 @@ def simulate(
         raise DataError(f"saturation_stop_fraction must be in [0, 1] or None, got {saturation_stop_fraction!r}")
     if noise and not isinstance(rng, np.random.Generator):
         raise DataError(f"noise=True needs rng, a numpy.random.Generator, got {rng!r}")
+    v, v_max = drive
     n = v.shape[0]
-    v = np.ascontiguousarray(np.clip(v, -config.dac_range_v, config.dac_range_v))
+    n_b = n_p = None
     if noise:
         n_b, n_p = sensor_noise(config, n, rng=rng)
-    else:
-        n_b = n_p = np.zeros(n)
     st = kernel_setup(config, controller, v, check_block_samples=int(check_block_samples),
-                      saturation_stop_fraction=saturation_stop_fraction)
-    out = np.zeros((5, n))
+                      saturation_stop_fraction=saturation_stop_fraction, drive_max_abs=v_max)
     stats = np.zeros(N_STATS, dtype=np.int64)
     if method == "fast":
-        y_sb, y_sp = np.empty(n), np.empty(n)
-        shaker_kernel(st.Ap.shape[0])(st.Ap, st.Bp, st.Cp, st.Dp, v, int(config.io_delay_samples), y_sb, y_sp)
-        kernel = fast_kernel(st.Ac.shape[0], int(st.ip[I_NF]))
-        kernel(st.Ac, st.Bc, st.Cc, st.Dc, y_sb, y_sp, n_b, n_p, st.fp, st.ip, st.Af, st.Bf, st.Cf, st.Ch, st.gains,
-               out, stats)
+        out = np.empty((5, n))  # the kernel writes every sample it returns (done)
+        run_fast(st, v, n_b, n_p, out, stats)
     else:
+        out = np.zeros((5, n))
+        if n_b is None:
+            n_b = n_p = np.zeros(n)
         _reference(st, controller, v, n_b, n_p, out, stats)
     done, n_sat, n_tdnl, n_ob, n_op, reason, n_unc = (int(s) for s in stats)
     stopped = reason != 0

@@ -75,8 +75,10 @@ class KernelSetup:
 
 
 def kernel_setup(config: SimConfig, controller: ACCController | None, v_sh: np.ndarray, *, check_block_samples: int,
-                 saturation_stop_fraction: float | None) -> KernelSetup:
+                 saturation_stop_fraction: float | None, drive_max_abs: float | None = None) -> KernelSetup:
     """Pack one closed-loop run (bench, controller, drive level, checks) for the kernels.
+
+    ``drive_max_abs``: ``max |v_sh|`` when already known (:func:`clip_drive`), else computed.
 
     Raises DesignError for a ``d = 0`` loop whose feed-through gain ``|D_cz D_pu|`` is not below
     :data:`LOOP_MAX_CONTRACTION` (the per-sample fixed-point iteration would not converge).
@@ -148,7 +150,9 @@ def kernel_setup(config: SimConfig, controller: ACCController | None, v_sh: np.n
     fp[F_LSB_P] = spl.lsb or 0.0
     ip[I_HALF_B] = 2 ** (sb.adc_bits - 1) if sb.adc_bits else 0
     ip[I_HALF_P] = 2 ** (spl.adc_bits - 1) if spl.adc_bits else 0
-    level = config.shaker_gain_mps2_per_v * (float(np.max(np.abs(v_sh))) if v_sh.size else 0.0)
+    if drive_max_abs is None:
+        drive_max_abs = float(np.max(np.abs(v_sh))) if v_sh.size else 0.0
+    level = config.shaker_gain_mps2_per_v * float(drive_max_abs)
     noise_level = max(6.0 * math.sqrt(s.noise_var) + abs(s.noise_mean) for s in (sb, spl))
     fp[F_BOUND_A] = min(ACC_BOUND_MAX_MPS2, ACC_BOUND_FACTOR * max(level, noise_level, 1e-3))
     fp[F_BOUND_U] = U_BOUND_FACTOR * float(config.dac_range_v)
@@ -158,6 +162,34 @@ def kernel_setup(config: SimConfig, controller: ACCController | None, v_sh: np.n
     return KernelSetup(c(model.A), c(model.B), c(model.C), c(model.D),
                   c(model.A[np.ix_(P, P)]), c(model.B[P, 1]), c(model.C[:, P]), c(model.D[:, 1]),
                   fp, ip, Af, Bf, Cf, Ch, c(gains))
+
+
+_nb_drive = None
+
+
+def clip_drive(v: np.ndarray, limit: float) -> tuple[np.ndarray, float] | None:
+    """The drive clipped at ``+-limit`` (a new contiguous array, as ``np.clip``) and its largest
+    magnitude, in one pass; None when a sample is not finite."""
+    global _nb_drive
+    if _nb_drive is None:
+        import numba
+
+        @numba.njit(cache=True, nogil=True)
+        def drive(v, lim, out):  # pragma: no cover - compiled
+            big = 0.0
+            for k in range(v.shape[0]):
+                x = v[k]
+                if not abs(x) < np.inf:
+                    return False, 0.0
+                x = min(max(x, -lim), lim)
+                out[k] = x
+                big = max(big, abs(x))
+            return True, big
+
+        _nb_drive = drive
+    out = np.empty(v.shape[0])
+    finite, big = _nb_drive(v, float(limit), out)
+    return (out, float(big)) if finite else None
 
 
 def coil_states(model) -> list[int]:
@@ -268,7 +300,8 @@ def fast_kernel(n_plant: int, n_ff: int):
     and every branch on the structure are compile-time constants, so the small matrix loops
     unroll and the per-sample loop has no branch on the configuration (the linear proposed ACC
     runs without the d_hat, time-varying-gain, quantiser and algebraic-loop code).  Each
-    specialisation is compiled on first use and cached on disk.
+    specialisation is compiled on first use and cached on disk.  :func:`run_fast` is the same
+    loop with the shaker pass folded in.
     """
     key = (int(n_plant), int(n_ff))
     if key in _fast_kernels:
@@ -276,17 +309,56 @@ def fast_kernel(n_plant: int, n_ff: int):
 
     def run(Ap, Bp, Cp, Dp, y_sb, y_sp, n_b, n_p, fp, ip, Af, Bf, Cf, Ch, G, out, stats):
         k = _specialised_kernel(key[0], key[1], kernel_flags(fp, ip))
-        k(Ap, Bp, Cp, Dp, y_sb, y_sp, n_b, n_p, fp, ip, Af, Bf, Cf, Ch, G, out, stats)
+        k(Ap, Bp, Cp, Dp, y_sb, y_sp, n_b, n_p, fp, ip, Af, Bf, Cf, Ch, G, out, stats, *_NO_MODAL)
 
     _fast_kernels[key] = run
     return run
 
 
+# stand-ins for the arguments a specialisation does not read (the modal shaker, the noise)
+_NO_MODAL = (np.zeros(1), np.zeros(1), np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros((2, 1)), 0.0, 0.0,
+             np.zeros(1))
+_NO_SERIES = np.zeros(1)
+
+
+def run_fast(st: KernelSetup, v_sh: np.ndarray, n_b: np.ndarray | None, n_p: np.ndarray | None, out: np.ndarray,
+             stats: np.ndarray) -> None:
+    """The fast closed loop of one run into ``out`` (5, n) and ``stats``; no noise when ``n_b``
+    and ``n_p`` are None.
+
+    When the bench has a real modal form (:func:`real_modal_form`) the shaker pass is folded
+    into the loop (per sample the same arithmetic in the same order as :func:`shaker_kernel`
+    then :func:`fast_kernel`, so the results are identical, without the two intermediate
+    series); otherwise the two passes run one after the other.
+    """
+    noise = n_b is not None
+    if not noise:
+        n_b = n_p = _NO_SERIES
+    d = int(st.ip[I_DELAY])
+    form = real_modal_form(st.Ap, st.Bp[:, 0], st.Cp)
+    flags = kernel_flags(st.fp, st.ip)
+    nc, nf = st.Ac.shape[0], int(st.ip[I_NF])
+    args = (st.fp, st.ip, st.Af, st.Bf, st.Cf, st.Ch, st.gains, out, stats)
+    if form is None:
+        n = v_sh.shape[0]
+        y_sb, y_sp = np.empty(n), np.empty(n)
+        shaker_kernel(st.Ap.shape[0])(st.Ap, st.Bp, st.Cp, st.Dp, v_sh, d, y_sb, y_sp)
+        k = _specialised_kernel(nc, nf, flags, noise=noise)
+        k(st.Ac, st.Bc, st.Cc, st.Dc, y_sb, y_sp, n_b, n_p, *args, *_NO_MODAL)
+    else:
+        dg, off, part, Bm, Cm = form
+        k = _specialised_kernel(nc, nf, flags, noise=noise, n_shaker=st.Ap.shape[0])
+        k(st.Ac, st.Bc, st.Cc, st.Dc, _NO_SERIES, _NO_SERIES, n_b, n_p, *args, dg, off, part, Bm, Cm,
+          float(st.Dp[0, 0]), float(st.Dp[1, 0]), v_sh)
+
+
 _specialised: dict[tuple, object] = {}
 
 
-def _specialised_kernel(n_plant: int, n_ff: int, flags: tuple[bool, ...]):
-    key = (int(n_plant), int(n_ff), tuple(bool(f) for f in flags))
+def _specialised_kernel(n_plant: int, n_ff: int, flags: tuple[bool, ...], *, noise: bool = True, n_shaker: int = 0):
+    # n_shaker > 0: the shaker pass folded in (its modal form, n_shaker states); noise False:
+    # the noise arguments are not read (the readings are y + 0.0, as with zero noise arrays)
+    key = (int(n_plant), int(n_ff), tuple(bool(f) for f in flags), bool(noise), int(n_shaker))
     if key in _specialised:
         return _specialised[key]
     import numba
@@ -294,12 +366,17 @@ def _specialised_kernel(n_plant: int, n_ff: int, flags: tuple[bool, ...]):
     _define_helpers()
     NX, NF = key[0], key[1]
     HAS_CTL, USE_FF, USE_TD, USE_FB, USE_DHAT, CUR, FULL, D0, QUANT, TV = key[2]
+    NOISE, NS = key[3], key[4]
+    FUSED = NS > 0
 
     @numba.njit(cache=True, nogil=True)
-    def kernel(Ap, Bp, Cp, Dp, y_sb, y_sp, n_b, n_p, fp, ip, Af, Bf, Cf, Ch, G, out, stats):  # pragma: no cover
+    def kernel(Ap, Bp, Cp, Dp, y_sb, y_sp, n_b, n_p, fp, ip, Af, Bf, Cf, Ch, G, out, stats, dg, off, part, Bm, Cm,
+               d0, d1, v_sh):  # pragma: no cover - compiled
         # Ap (NX, NX), Bp (NX,), Cp (2, NX), Dp (2,): the coil-driven subsystem; y_sb, y_sp the
-        # shaker-driven true base and payload accelerations (superposition: the bench is linear)
-        n = y_sb.shape[0]
+        # shaker-driven true base and payload accelerations (superposition: the bench is linear),
+        # or, FUSED, computed here from the whole bench's modal form (dg .. d1, as the modal
+        # shaker kernel) driven by v_sh
+        n = v_sh.shape[0] if FUSED else y_sb.shape[0]
         nx = NX
         has_ctl = HAS_CTL
         use_ff = USE_FF
@@ -357,6 +434,8 @@ def _specialised_kernel(n_plant: int, n_ff: int, flags: tuple[bool, ...]):
         ulim = fp[28]
         x = np.zeros(nx)
         xn = np.zeros(nx)
+        z = np.zeros(max(NS, 1))
+        zn = np.zeros(max(NS, 1))
         m = max(nf, 1)
         xf = np.zeros(m)
         xfn = np.zeros(m)
@@ -380,21 +459,38 @@ def _specialised_kernel(n_plant: int, n_ff: int, flags: tuple[bool, ...]):
         done = n
         for k in range(n):
             uc = u_prev if D0 else ring[i_ring]
+            if FUSED:
+                # the shaker-driven part: y = C_m z + D u_sh ;  z_i = diag_i z_i + off_i z_partner(i) + B_m,i u_sh
+                ush = v_sh[k - d] if k >= d else 0.0
+                sb = 0.0
+                sp = 0.0
+                for j in range(NS):
+                    sb += Cm[0, j] * z[j]
+                    sp += Cm[1, j] * z[j]
+                yb0 = sb + d0 * ush
+                yp0 = sp + d1 * ush
+                for i in range(NS):
+                    zn[i] = dg[i] * z[i] + off[i] * z[part[i]] + Bm[i] * ush
+                for i in range(NS):
+                    z[i] = zn[i]
+            else:
+                yb0 = y_sb[k]
+                yp0 = y_sp[k]
+            nb_k = n_b[k] if NOISE else 0.0
+            np_k = n_p[k] if NOISE else 0.0
             # y = y_shaker + C_c x_c + D_c u_coil   (base row, payload row)
-            yb0 = y_sb[k]
             for j in range(nx):
                 yb0 += Cp[0, j] * x[j]
-            yp0 = y_sp[k]
             for j in range(nx):
                 yp0 += Cp[1, j] * x[j]
             yb = yb0 + Dp[0] * uc
             yp = yp0 + Dp[1] * uc
             if QUANT:
-                mb, ob = _nb_adc(yb + n_b[k], rng_b, lsb_b, half_b)
-                mp, op = _nb_adc(yp + n_p[k], rng_p, lsb_p, half_p)
+                mb, ob = _nb_adc(yb + nb_k, rng_b, lsb_b, half_b)
+                mp, op = _nb_adc(yp + np_k, rng_p, lsb_p, half_p)
             else:
-                mb, ob = _nb_adc(yb + n_b[k], rng_b, 0.0, 0)
-                mp, op = _nb_adc(yp + n_p[k], rng_p, 0.0, 0)
+                mb, ob = _nb_adc(yb + nb_k, rng_b, 0.0, 0)
+                mp, op = _nb_adc(yp + np_k, rng_p, 0.0, 0)
             u = 0.0
             if has_ctl:
                 ab = mb
@@ -466,8 +562,8 @@ def _specialised_kernel(n_plant: int, n_ff: int, flags: tuple[bool, ...]):
                         uc = ud
                         yb = yb0 + Dp[0] * uc
                         yp = yp0 + Dp[1] * uc
-                        mb, ob = _nb_adc(yb + n_b[k], rng_b, lsb_b, half_b)
-                        mp, op = _nb_adc(yp + n_p[k], rng_p, lsb_p, half_p)
+                        mb, ob = _nb_adc(yb + nb_k, rng_b, lsb_b, half_b)
+                        mp, op = _nb_adc(yp + np_k, rng_p, lsb_p, half_p)
                         if use_fb:
                             u, xh0, xh1 = _nb_post(c0, c1, du, dd, kl0, kl1, umax, g0, g1, m00, m01, m10, m11, mk0,
                                                    mk1, cur, xo0, xo1, vu, vd, mp, u_ff, v_ff, dh)
