@@ -152,6 +152,29 @@ def uncertainty_from_fit(values: Sequence[float], covariance: np.ndarray, names:
     return Uncertainty(mean, cov, np.asarray(spread, dtype=float), float(m_kg), mode)
 
 
+def _spawned_words(seed: int, start: int, stop: int) -> np.ndarray:
+    """(stop - start, 6) uint64: ``SeedSequence(seed, spawn_key=(i,)).generate_state(6, np.uint64)``
+    per draw ``i``, compiled (:func:`acc_bench.uncertainty_kernel.spawned_states`); the first
+    draw's words are checked against numpy's own SeedSequence (an error if numpy ever hashes
+    differently)."""
+    from . import uncertainty_kernel as uk
+
+    ent = []
+    s = seed
+    while True:
+        ent.append(s & 0xFFFFFFFF)
+        s >>= 32
+        if s == 0:
+            break
+    ent += [0] * max(4 - len(ent), 0)
+    words = uk.spawned_states(np.array(ent, dtype=np.uint32), start, stop, 6)
+    if stop > start:
+        want = np.random.SeedSequence(seed, spawn_key=(start,)).generate_state(6, np.uint64)
+        if not np.array_equal(words[0], want):
+            raise RuntimeError("the compiled SeedSequence disagrees with numpy's; the draws would change")
+    return words
+
+
 def draw_parameters(u: Uncertainty, seed: int, start: int, stop: int) -> np.ndarray:
     """Parameters of draws ``start .. stop - 1``, (stop - start, 3) ``(k, c, k_u)``.
 
@@ -166,9 +189,7 @@ def draw_parameters(u: Uncertainty, seed: int, start: int, stop: int) -> np.ndar
         raise DataError(f"need 0 <= start <= stop, got {start}, {stop}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise DataError(f"seed must be an integer >= 0, got {seed!r}")
-    words = np.empty((stop - start, 6), dtype=np.uint64)
-    for r, i in enumerate(range(start, stop)):
-        words[r] = np.random.SeedSequence(int(seed), spawn_key=(i,)).generate_state(6, np.uint64)
+    words = _spawned_words(int(seed), start, stop)
     v = ((words >> np.uint64(11)).astype(float) + 0.5) * 2.0**-53
     z = ndtri(v[:, :3])
     w = 2.0 * v[:, 3:] - 1.0
@@ -564,6 +585,19 @@ class DrawMetrics:
         return int(self.theta.shape[0])
 
 
+_BIN_TABLES: dict[tuple[float, float, int], tuple[np.ndarray, np.ndarray, int]] = {}
+
+
+def _bin_tables(h_lo: float, h_step: float, nb: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`acc_bench.uncertainty_kernel.bin_tables`, computed once per process and histogram."""
+    from . import uncertainty_kernel as uk
+
+    key = (h_lo, h_step, nb)
+    if key not in _BIN_TABLES:
+        _BIN_TABLES[key] = uk.bin_tables(h_lo, h_step, nb)
+    return _BIN_TABLES[key]
+
+
 def evaluate_theta(problem: Problem, theta: np.ndarray, *, start: int = 0,
                    return_T: bool = False) -> DrawMetrics | tuple[DrawMetrics, dict[str, np.ndarray]]:
     """Every configuration's metrics for the draws ``theta`` (N, 3) (module docstring).
@@ -587,8 +621,10 @@ def evaluate_theta(problem: Problem, theta: np.ndarray, *, start: int = 0,
     lines = np.empty((nc, N, 4))
     hist = np.zeros((nc, f.size, edges.size - 1), dtype=np.int64)
     T_out = np.empty((nc, N, f.size), complex) if return_T else np.empty((0, 0, 0), complex)
+    h_lo, h_step = float(edges[0]), float(edges[1] - edges[0])
+    thr, tab, cell0 = _bin_tables(h_lo, h_step, edges.size - 1)
     uk.line_metrics(mb.mu, mb.rs, mb.ru, mb.ds, mb.du, z, z ** -b.delay, problem.gsb, K, problem.i_res, b30, b10,
-                    float(edges[0]), float(edges[1] - edges[0]), T_out, lines, hist)
+                    h_lo, h_step, thr, tab, cell0, T_out, lines, hist)
     fb = [i for i, lp in enumerate(loops) if lp.Kz_grid is not None]
     margins = np.full((nc, N, 3), np.inf)
     margins[:, :, 2] = np.nan
