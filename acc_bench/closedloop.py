@@ -409,19 +409,21 @@ def simulate(
     stats = np.zeros(N_STATS, dtype=np.int64)
     if method == "fast":
         out = np.empty((5, n))  # the kernel writes every sample it returns (done)
-        run_fast(st, v, n_b, n_p, out, stats)
+        wb, wp = run_fast(st, v, n_b, n_p, out, stats)
+        rows = (0 if wb else 2, 1 if wp else 3)  # a reading equal to the true series is not stored twice
     else:
         out = np.zeros((5, n))
         if n_b is None:
             n_b = n_p = np.zeros(n)
         _reference(st, controller, v, n_b, n_p, out, stats)
+        rows = (0, 1)
     done, n_sat, n_tdnl, n_ob, n_op, reason, n_unc = (int(s) for s in stats)
     stopped = reason != 0
     out.flags.writeable = False
     v.flags.writeable = False
     rec = ClosedLoopRecord(
         fs_hz=float(config.fs_hz), label=label,
-        base_acc_mps2=out[0, :done], payload_acc_mps2=out[1, :done],
+        base_acc_mps2=out[rows[0], :done], payload_acc_mps2=out[rows[1], :done],
         base_acc_true_mps2=out[2, :done], payload_acc_true_mps2=out[3, :done],
         shaker_v=v[:done], coil_v=out[4, :done],
         n_saturated=n_sat, n_overload_base=n_ob, n_overload_payload=n_op, n_td_nonlinear=n_tdnl,

@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from .bench import SimConfig, continuous_model, discrete_model
+from .closedloop_shaker import MODAL_TOL, real_modal_form, shaker_kernel  # noqa: F401 (re-exported)
 from .controller import ACCController
 from .errors import DesignError
 from .loop import gain_constants
@@ -309,7 +310,7 @@ def fast_kernel(n_plant: int, n_ff: int):
 
     def run(Ap, Bp, Cp, Dp, y_sb, y_sp, n_b, n_p, fp, ip, Af, Bf, Cf, Ch, G, out, stats):
         k = _specialised_kernel(key[0], key[1], kernel_flags(fp, ip))
-        k(Ap, Bp, Cp, Dp, y_sb, y_sp, n_b, n_p, fp, ip, Af, Bf, Cf, Ch, G, out, stats, *_NO_MODAL)
+        k(Ap, Bp, Cp, Dp, y_sb, y_sp, n_b, n_p, fp, ip, Af, Bf, Cf, Ch, G, out, stats, *_NO_MODAL, np.ones(2, np.int64))
 
     _fast_kernels[key] = run
     return run
@@ -322,9 +323,14 @@ _NO_SERIES = np.zeros(1)
 
 
 def run_fast(st: KernelSetup, v_sh: np.ndarray, n_b: np.ndarray | None, n_p: np.ndarray | None, out: np.ndarray,
-             stats: np.ndarray) -> None:
+             stats: np.ndarray) -> tuple[bool, bool]:
     """The fast closed loop of one run into ``out`` (5, n) and ``stats``; no noise when ``n_b``
     and ``n_p`` are None.
+
+    Returns whether the two readings' rows (0, 1) were written.  Without noise and quantiser a
+    reading is the true acceleration (rows 2, 3) bit for bit until the ADC clips it; the kernel
+    then writes the reading's row from the first sample that differs on (copying the true row
+    before it), and not at all when none differs: the caller uses the true row instead.
 
     When the bench has a real modal form (:func:`real_modal_form`) the shaker pass is folded
     into the loop (per sample the same arithmetic in the same order as :func:`shaker_kernel`
@@ -339,17 +345,19 @@ def run_fast(st: KernelSetup, v_sh: np.ndarray, n_b: np.ndarray | None, n_p: np.
     flags = kernel_flags(st.fp, st.ip)
     nc, nf = st.Ac.shape[0], int(st.ip[I_NF])
     args = (st.fp, st.ip, st.Af, st.Bf, st.Cf, st.Ch, st.gains, out, stats)
+    written = np.ones(2, dtype=np.int64)
     if form is None:
         n = v_sh.shape[0]
         y_sb, y_sp = np.empty(n), np.empty(n)
         shaker_kernel(st.Ap.shape[0])(st.Ap, st.Bp, st.Cp, st.Dp, v_sh, d, y_sb, y_sp)
         k = _specialised_kernel(nc, nf, flags, noise=noise)
-        k(st.Ac, st.Bc, st.Cc, st.Dc, y_sb, y_sp, n_b, n_p, *args, *_NO_MODAL)
+        k(st.Ac, st.Bc, st.Cc, st.Dc, y_sb, y_sp, n_b, n_p, *args, *_NO_MODAL, written)
     else:
         dg, off, part, Bm, Cm = form
         k = _specialised_kernel(nc, nf, flags, noise=noise, n_shaker=st.Ap.shape[0])
         k(st.Ac, st.Bc, st.Cc, st.Dc, _NO_SERIES, _NO_SERIES, n_b, n_p, *args, dg, off, part, Bm, Cm,
-          float(st.Dp[0, 0]), float(st.Dp[1, 0]), v_sh)
+          float(st.Dp[0, 0]), float(st.Dp[1, 0]), v_sh, written)
+    return bool(written[0]), bool(written[1])
 
 
 _specialised: dict[tuple, object] = {}
@@ -368,10 +376,11 @@ def _specialised_kernel(n_plant: int, n_ff: int, flags: tuple[bool, ...], *, noi
     HAS_CTL, USE_FF, USE_TD, USE_FB, USE_DHAT, CUR, FULL, D0, QUANT, TV = key[2]
     NOISE, NS = key[3], key[4]
     FUSED = NS > 0
+    ALIAS = not NOISE and not QUANT  # the readings' rows written only once they differ from the true ones
 
     @numba.njit(cache=True, nogil=True)
     def kernel(Ap, Bp, Cp, Dp, y_sb, y_sp, n_b, n_p, fp, ip, Af, Bf, Cf, Ch, G, out, stats, dg, off, part, Bm, Cm,
-               d0, d1, v_sh):  # pragma: no cover - compiled
+               d0, d1, v_sh, written):  # pragma: no cover - compiled
         # Ap (NX, NX), Bp (NX,), Cp (2, NX), Dp (2,): the coil-driven subsystem; y_sb, y_sp the
         # shaker-driven true base and payload accelerations (superposition: the bench is linear),
         # or, FUSED, computed here from the whole bench's modal form (dg .. d1, as the modal
@@ -457,6 +466,8 @@ def _specialised_kernel(n_plant: int, n_ff: int, flags: tuple[bool, ...], *, noi
         sat_block = 0
         reason = 0
         done = n
+        wb = not ALIAS
+        wp = not ALIAS
         for k in range(n):
             uc = u_prev if D0 else ring[i_ring]
             if FUSED:
@@ -604,8 +615,24 @@ def _specialised_kernel(n_plant: int, n_ff: int, flags: tuple[bool, ...], *, noi
                 n_ob += 1
             if op:
                 n_op += 1
-            out[0, k] = mb
-            out[1, k] = mp
+            if ALIAS:
+                # the reading is yb + 0.0 clipped: yb bit for bit while |yb| < range (a sum started
+                # at +0.0 is never -0.0); from the first sample that is not, the row is written
+                if not wb and not abs(yb) < rng_b:
+                    for j in range(k):
+                        out[0, j] = out[2, j]
+                    wb = True
+                if not wp and not abs(yp) < rng_p:
+                    for j in range(k):
+                        out[1, j] = out[3, j]
+                    wp = True
+                if wb:
+                    out[0, k] = mb
+                if wp:
+                    out[1, k] = mp
+            else:
+                out[0, k] = mb
+                out[1, k] = mp
             out[2, k] = yb
             out[3, k] = yp
             out[4, k] = ud
@@ -642,141 +669,8 @@ def _specialised_kernel(n_plant: int, n_ff: int, flags: tuple[bool, ...], *, noi
         stats[4] = n_op
         stats[5] = reason
         stats[6] = n_unc
+        written[0] = wb
+        written[1] = wp
 
     _specialised[key] = kernel
     return kernel
-
-
-_shaker_kernels: dict[int, object] = {}
-_modal_kernels: dict[int, object] = {}
-#: A modal form is used when its discarded off-block part is below this fraction of |A|.
-MODAL_TOL = 1e-12
-
-
-def real_modal_form(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, ...] | None:
-    """The discrete system in real modal coordinates ``x = T z``: each state couples to itself and
-    at most one partner (a complex pair ``[Re v, Im v]`` gives the block ``[[a, b], [-b, a]]``).
-
-    Returns ``(diag, off, partner, B_m, C_m)`` with ``z_i[k+1] = diag_i z_i + off_i z_partner(i) +
-    B_m,i u`` and ``y = C_m z``, or None when the eigenvectors do not give a block-diagonal form to
-    :data:`MODAL_TOL` (repeated or defective eigenvalues): the dense kernel is used then.
-    """
-    n = A.shape[0]
-    lam, V = np.linalg.eig(A)
-    cols, partner = [], []
-    used = np.zeros(n, bool)
-    for i in np.argsort(-np.abs(lam.imag)):
-        if used[i]:
-            continue
-        if abs(lam[i].imag) <= 1e-12 * max(abs(lam[i]), 1e-300):
-            used[i] = True
-            partner.append(len(cols))
-            cols.append(V[:, i].real)
-            continue
-        free = [m for m in range(n) if not used[m] and m != i]
-        if not free:
-            return None
-        j = min(free, key=lambda m: abs(lam[m] - np.conj(lam[i])))
-        used[i] = used[j] = True
-        k = len(cols)
-        partner += [k + 1, k]
-        cols += [V[:, i].real, V[:, i].imag]
-    T = np.column_stack(cols)
-    if np.linalg.cond(T) > 1e8:
-        return None
-    Am = np.linalg.solve(T, A @ T)
-    part = np.array(partner)
-    mask = np.zeros((n, n), bool)
-    mask[np.arange(n), np.arange(n)] = True
-    mask[np.arange(n), part] = True
-    if np.max(np.abs(np.where(mask, 0.0, Am))) > MODAL_TOL * np.max(np.abs(A)):
-        return None
-    diag = np.ascontiguousarray(np.diag(Am))
-    off = np.array([Am[i, part[i]] if part[i] != i else 0.0 for i in range(n)])
-    return diag, off, part.astype(np.int64), np.linalg.solve(T, B), np.ascontiguousarray(C @ T)
-
-
-def shaker_kernel(n_plant: int):
-    """Response of the whole bench to the (delayed) shaker drive alone, coil at 0 V:
-    ``f(Ap, Bp, Cp, Dp, v_sh, d, y_sb, y_sp)``.
-
-    The bench is simulated in its real modal form (:func:`real_modal_form`: each state updated
-    from itself and one partner, 2 n multiply-adds a sample instead of n^2; the outputs agree with
-    the state-space recursion to rounding, ~1e-13 relative), the dense recursion when there is none.
-    """
-    if n_plant in _shaker_kernels:
-        return _shaker_kernels[n_plant]
-    dense = _dense_shaker_kernel(n_plant)
-    modal = _modal_shaker_kernel(n_plant)
-
-    def shaker(Ap, Bp, Cp, Dp, v_sh, d, y_sb, y_sp):
-        form = real_modal_form(np.asarray(Ap, float), np.asarray(Bp, float)[:, 0], np.asarray(Cp, float))
-        if form is None:
-            dense(Ap, Bp, Cp, Dp, v_sh, d, y_sb, y_sp)
-        else:
-            dg, off, part, Bm, Cm = form
-            modal(dg, off, part, Bm, Cm, float(Dp[0, 0]), float(Dp[1, 0]), v_sh, int(d), y_sb, y_sp)
-
-    _shaker_kernels[n_plant] = shaker
-    return shaker
-
-
-def _modal_shaker_kernel(n_plant: int):
-    if n_plant in _modal_kernels:
-        return _modal_kernels[n_plant]
-    import numba
-
-    NX = int(n_plant)
-
-    @numba.njit(cache=True, nogil=True)
-    def modal(dg, off, part, Bm, Cm, d0, d1, v_sh, d, y_sb, y_sp):  # pragma: no cover - compiled
-        z = np.zeros(NX)
-        zn = np.zeros(NX)
-        for k in range(v_sh.shape[0]):
-            ush = v_sh[k - d] if k >= d else 0.0
-            # y = C_m z + D u ;  z_i[k+1] = diag_i z_i + off_i z_partner(i) + B_m,i u
-            yb = 0.0
-            yp = 0.0
-            for j in range(NX):
-                yb += Cm[0, j] * z[j]
-                yp += Cm[1, j] * z[j]
-            y_sb[k] = yb + d0 * ush
-            y_sp[k] = yp + d1 * ush
-            for i in range(NX):
-                zn[i] = dg[i] * z[i] + off[i] * z[part[i]] + Bm[i] * ush
-            for i in range(NX):
-                z[i] = zn[i]
-
-    _modal_kernels[NX] = modal
-    return modal
-
-
-def _dense_shaker_kernel(n_plant: int):
-    """The dense recursion ``x[k+1] = A x + B u`` (used when the bench has no real modal form)."""
-    import numba
-
-    NX = int(n_plant)
-
-    @numba.njit(cache=True, nogil=True)
-    def shaker(Ap, Bp, Cp, Dp, v_sh, d, y_sb, y_sp):  # pragma: no cover - compiled
-        x = np.zeros(NX)
-        xn = np.zeros(NX)
-        for k in range(v_sh.shape[0]):
-            ush = v_sh[k - d] if k >= d else 0.0
-            # y = C x + D [u_sh, 0] ;  x[k+1] = A x + B [u_sh, 0]
-            yb = 0.0
-            yp = 0.0
-            for j in range(NX):
-                yb += Cp[0, j] * x[j]
-                yp += Cp[1, j] * x[j]
-            y_sb[k] = yb + Dp[0, 0] * ush
-            y_sp[k] = yp + Dp[1, 0] * ush
-            for i in range(NX):
-                acc = 0.0
-                for j in range(NX):
-                    acc += Ap[i, j] * x[j]
-                xn[i] = acc + Bp[i, 0] * ush
-            for i in range(NX):
-                x[i] = xn[i]
-
-    return shaker
